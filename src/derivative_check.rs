@@ -1,0 +1,115 @@
+//! Finite-difference checks of energy terms: the gradient against the energy, the Hessian
+//! against the gradient (central differences from `finitediff`, step `ε^{1/3}`).
+//!
+//! Errors are relative, `‖a − fd‖∞ / max(‖a‖∞, ‖fd‖∞, 1e-8)`: the absolute floor keeps a
+//! vanishing derivative (a spring at rest) from turning round-off into a large ratio.
+
+use crate::energy::{Energy, HessianMode, HessianTriplets};
+use nalgebra::{DMatrix, SymmetricEigen};
+
+/// Largest number of DOFs checked at once; larger states are checked on a seeded sample.
+pub const MAX_CHECKED_DOFS: usize = 240;
+
+/// The outcome of [`check_energy`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DerivativeReport {
+    /// relative error of the analytic gradient
+    pub gradient_error: f64,
+    /// relative error of the exact analytic Hessian
+    pub hessian_error: f64,
+    /// smallest eigenvalue of the projected Hessian divided by its largest magnitude
+    /// (≥ −1e-12 means PSD up to round-off)
+    pub projected_min_eigenvalue: f64,
+    /// DOFs checked
+    pub checked_dofs: usize,
+}
+
+fn relative(a: &[f64], b: &[f64]) -> f64 {
+    let diff = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    let scale = a.iter().chain(b).map(|v| v.abs()).fold(1e-8, f64::max);
+    diff / scale
+}
+
+/// The DOFs to check: all of them, or an evenly spread, deterministic sample.
+fn sample(n: usize) -> Vec<usize> {
+    if n <= MAX_CHECKED_DOFS {
+        (0..n).collect()
+    } else {
+        // Whole nodes, spread across the index range.
+        let nodes = MAX_CHECKED_DOFS / 3;
+        let total = n / 3;
+        (0..nodes)
+            .flat_map(|k| {
+                let node = k * total / nodes;
+                [3 * node, 3 * node + 1, 3 * node + 2]
+            })
+            .collect()
+    }
+}
+
+/// Compares `energy`'s gradient and exact Hessian with central differences at `x` (full
+/// positions), and measures how PSD its projected Hessian is.
+pub fn check_energy(energy: &dyn Energy, x: &[f64]) -> DerivativeReport {
+    let n = x.len();
+    let dofs = sample(n);
+    let restrict = |z: &Vec<f64>| {
+        let mut full = x.to_vec();
+        for (&k, &v) in dofs.iter().zip(z) {
+            full[k] = v;
+        }
+        full
+    };
+    let full_gradient = |full: &[f64]| {
+        let mut g = vec![0.0; n];
+        energy.add_gradient(full, &mut g);
+        g
+    };
+    let z0: Vec<f64> = dofs.iter().map(|&k| x[k]).collect();
+
+    let f = |z: &Vec<f64>| -> Result<f64, anyhow::Error> { Ok(energy.energy(&restrict(z))) };
+    let grad_fd = finitediff::vec::central_diff(&f)(&z0).unwrap_or_default();
+    let g_full = full_gradient(x);
+    let grad: Vec<f64> = dofs.iter().map(|&k| g_full[k]).collect();
+    let gradient_error = relative(&grad, &grad_fd);
+
+    let g = |z: &Vec<f64>| -> Result<Vec<f64>, anyhow::Error> {
+        let gf = full_gradient(&restrict(z));
+        Ok(dofs.iter().map(|&k| gf[k]).collect())
+    };
+    let hess_fd: Vec<f64> = finitediff::vec::central_hessian(&g)(&z0)
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect();
+    let dense = |mode: HessianMode| {
+        let identity = HessianTriplets::identity_map(n);
+        let mut h = vec![0.0; n * n];
+        {
+            let mut sink = HessianTriplets::dense(&identity, &mut h);
+            energy.add_hessian(x, mode, &mut sink);
+        }
+        let m = dofs.len();
+        DMatrix::from_fn(m, m, |i, j| h[dofs[i] * n + dofs[j]])
+    };
+    let exact = dense(HessianMode::Exact);
+    let hess: Vec<f64> = exact.transpose().iter().copied().collect(); // row-major
+    let hessian_error = relative(&hess, &hess_fd);
+
+    let projected = dense(HessianMode::Projected);
+    let scale = projected.amax();
+    let projected_min_eigenvalue = if scale > 0.0 {
+        SymmetricEigen::new(projected).eigenvalues.min() / scale
+    } else {
+        0.0
+    };
+    DerivativeReport {
+        gradient_error,
+        hessian_error,
+        projected_min_eigenvalue,
+        checked_dofs: dofs.len(),
+    }
+}

@@ -1,0 +1,210 @@
+//! Potential energies `E(x)` and the [`Energy`] trait that every term implements.
+//!
+//! A term provides its value, adds its gradient `∇E(x)` into a buffer, and adds its Hessian
+//! `∇²E(x)` — exact or projected to positive semi-definite per element — as triplets into a
+//! [`HessianTriplets`] sink. Energies work on the full flat position vector (fixed nodes
+//! included); the sink drops what the solver does not need.
+//!
+//! The family:
+//! - [`Springs`]: `E = Σ k/2 (ℓ − L)²` with an analytic PSD projection;
+//! - [`Gravity`]: the linear potential `E = −Σ mᵢ g·xᵢ`;
+//! - [`EnergySet`]: a sum of terms, itself an energy.
+//!
+//! Users add their own terms by implementing [`Energy`]; `optistep::derivative_check` verifies
+//! a new term against finite differences.
+
+mod gravity;
+mod psd;
+mod spring;
+mod triplets;
+
+pub use gravity::Gravity;
+pub use psd::{project_psd, ProjectPsd};
+pub use spring::{Spring, Springs};
+pub use triplets::HessianTriplets;
+
+/// Which Hessian an energy term assembles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum HessianMode {
+    /// Per-element projection onto the positive semi-definite cone (the default): the Newton
+    /// direction is then always a descent direction.
+    #[default]
+    Projected,
+    /// The true second derivative, possibly indefinite; the solver regularises on demand.
+    Exact,
+}
+
+impl HessianMode {
+    /// The name used in scene files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            HessianMode::Projected => "projected",
+            HessianMode::Exact => "exact",
+        }
+    }
+
+    /// Parses `projected` or `exact`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "projected" => Some(HessianMode::Projected),
+            "exact" => Some(HessianMode::Exact),
+            _ => None,
+        }
+    }
+}
+
+/// A potential energy term.
+///
+/// `x` is the full flat position vector (`3 × nodes`, metres); all derivatives are with respect
+/// to it. Contract for [`Energy::add_hessian`]: the sequence of `(row, col)` indices pushed into
+/// the sink must depend only on the term's topology, never on `x` (push zeros rather than
+/// skipping), so that the sparsity pattern and its symbolic factorisation can be reused.
+///
+/// ```
+/// use optistep::energy::{Energy, HessianMode, HessianTriplets};
+///
+/// /// A quadratic well `E = κ/2 ‖x₀ − c‖²` on node 0.
+/// struct Well { kappa: f64, centre: [f64; 3] }
+///
+/// impl Energy for Well {
+///     fn name(&self) -> &str { "well" }
+///     fn energy(&self, x: &[f64]) -> f64 {
+///         (0..3).map(|c| 0.5 * self.kappa * (x[c] - self.centre[c]).powi(2)).sum()
+///     }
+///     fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
+///         for c in 0..3 { grad[c] += self.kappa * (x[c] - self.centre[c]); }
+///     }
+///     fn add_hessian(&self, _x: &[f64], _mode: HessianMode, out: &mut HessianTriplets) {
+///         for c in 0..3 { out.push(c, c, self.kappa); }
+///     }
+/// }
+///
+/// let well = Well { kappa: 2.0, centre: [1.0, 0.0, 0.0] };
+/// let report = optistep::derivative_check::check_energy(&well, &[0.5, 0.2, -0.1]);
+/// assert!(report.gradient_error < 1e-6 && report.hessian_error < 1e-6);
+/// ```
+pub trait Energy: Send + Sync {
+    /// A short name for reports (`springs`, `gravity`, …).
+    fn name(&self) -> &str;
+
+    /// The energy `E(x)`, J.
+    fn energy(&self, x: &[f64]) -> f64;
+
+    /// Adds `∇E(x)` (N) into `grad`, which has the length of `x`.
+    fn add_gradient(&self, x: &[f64], grad: &mut [f64]);
+
+    /// Adds the Hessian `∇²E(x)` (N/m), exact or per-element PSD-projected, into `out`.
+    ///
+    /// Push entries of the full symmetric matrix; the sink keeps the lower triangle, so pushing
+    /// only `row ≥ col` entries (as [`HessianTriplets::push_block_pair`] does) is enough.
+    fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets);
+
+    /// Whether [`Energy::add_hessian`] adds anything; linear terms return `false`.
+    fn has_hessian(&self) -> bool {
+        true
+    }
+
+    /// Largest fraction `α ∈ (0, 1]` of the displacement `dx` that keeps the term finite from
+    /// `x` (barrier terms filter line-search steps through this). Default: 1.
+    fn max_step_fraction(&self, _x: &[f64], _dx: &[f64]) -> f64 {
+        1.0
+    }
+
+    /// Called once at the start of every time step with the current positions, velocities and
+    /// step `h`, for terms with lagged quantities (friction, adaptive barrier stiffness).
+    fn begin_step(&mut self, _x: &[f64], _v: &[f64], _h: f64) {}
+}
+
+/// A sum of energy terms, itself an [`Energy`].
+///
+/// ```
+/// use optistep::energy::{Energy, EnergySet, Gravity, Springs, Spring};
+/// let mut set = EnergySet::new();
+/// set.push(Gravity::new([0.0, -9.81, 0.0], &[1.0, 1.0]));
+/// set.push(Springs::new(vec![Spring::new(0, 1, 100.0, 1.0)], 2).unwrap());
+/// let x = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0];
+/// assert!((set.energy(&x) - 0.0).abs() < 1e-12);
+/// ```
+#[derive(Default)]
+pub struct EnergySet {
+    terms: Vec<Box<dyn Energy>>,
+}
+
+impl EnergySet {
+    /// An empty sum.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a term.
+    pub fn push<E: Energy + 'static>(&mut self, term: E) {
+        self.terms.push(Box::new(term));
+    }
+
+    /// Adds a boxed term.
+    pub fn push_boxed(&mut self, term: Box<dyn Energy>) {
+        self.terms.push(term);
+    }
+
+    /// The terms, for per-term reports.
+    pub fn terms(&self) -> &[Box<dyn Energy>] {
+        &self.terms
+    }
+
+    /// Number of terms.
+    pub fn len(&self) -> usize {
+        self.terms.len()
+    }
+
+    /// Whether there are no terms.
+    pub fn is_empty(&self) -> bool {
+        self.terms.is_empty()
+    }
+}
+
+impl std::fmt::Debug for EnergySet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list()
+            .entries(self.terms.iter().map(|t| t.name()))
+            .finish()
+    }
+}
+
+impl Energy for EnergySet {
+    fn name(&self) -> &str {
+        "sum"
+    }
+
+    fn energy(&self, x: &[f64]) -> f64 {
+        self.terms.iter().map(|t| t.energy(x)).sum()
+    }
+
+    fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
+        for t in &self.terms {
+            t.add_gradient(x, grad);
+        }
+    }
+
+    fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets) {
+        for t in self.terms.iter().filter(|t| t.has_hessian()) {
+            t.add_hessian(x, mode, out);
+        }
+    }
+
+    fn has_hessian(&self) -> bool {
+        self.terms.iter().any(|t| t.has_hessian())
+    }
+
+    fn max_step_fraction(&self, x: &[f64], dx: &[f64]) -> f64 {
+        self.terms
+            .iter()
+            .map(|t| t.max_step_fraction(x, dx))
+            .fold(1.0, f64::min)
+    }
+
+    fn begin_step(&mut self, x: &[f64], v: &[f64], h: f64) {
+        for t in &mut self.terms {
+            t.begin_step(x, v, h);
+        }
+    }
+}

@@ -1,0 +1,145 @@
+//! The sink that energy terms push Hessian entries into.
+
+use crate::model::FIXED_DOF;
+use nalgebra::Matrix3;
+
+/// Where pushed entries go.
+enum Sink<'a> {
+    /// Record the free-DOF `(row, col)` of every kept entry.
+    Pattern {
+        rows: &'a mut Vec<u32>,
+        cols: &'a mut Vec<u32>,
+    },
+    /// Add each kept entry into `values[slots[k]]`, `k` counting kept entries.
+    Values {
+        slots: &'a [u32],
+        values: &'a mut [f64],
+        cursor: usize,
+    },
+    /// Accumulate a dense symmetric matrix over all DOFs (for derivative checks).
+    Dense { n: usize, matrix: &'a mut [f64] },
+}
+
+/// Receives the Hessian entries of energy terms.
+///
+/// Terms push entries `(row, col, value)` of the full symmetric Hessian in full DOF indices.
+/// Only the lower triangle (`row ≥ col`) is kept, and entries touching a fixed DOF are dropped
+/// before the solver sees them. The same sink type records the sparsity pattern once
+/// ([`HessianTriplets::pattern`]) and then writes values straight into the compressed matrix
+/// ([`HessianTriplets::values`]), so the per-iteration path allocates nothing.
+pub struct HessianTriplets<'a> {
+    full_to_free: &'a [u32],
+    sink: Sink<'a>,
+    overflow: bool,
+}
+
+impl<'a> HessianTriplets<'a> {
+    /// A sink that records the pattern of kept entries in free-DOF indices.
+    pub fn pattern(
+        full_to_free: &'a [u32],
+        rows: &'a mut Vec<u32>,
+        cols: &'a mut Vec<u32>,
+    ) -> Self {
+        Self {
+            full_to_free,
+            sink: Sink::Pattern { rows, cols },
+            overflow: false,
+        }
+    }
+
+    /// A sink that adds the `k`-th kept entry into `values[slots[k]]`.
+    pub fn values(full_to_free: &'a [u32], slots: &'a [u32], values: &'a mut [f64]) -> Self {
+        Self {
+            full_to_free,
+            sink: Sink::Values {
+                slots,
+                values,
+                cursor: 0,
+            },
+            overflow: false,
+        }
+    }
+
+    /// A sink that accumulates a dense, symmetric `n × n` matrix (row-major) over all DOFs,
+    /// fixed ones included. `identity` must map every DOF to itself (use
+    /// [`HessianTriplets::identity_map`]).
+    pub fn dense(identity: &'a [u32], matrix: &'a mut [f64]) -> Self {
+        let n = identity.len();
+        assert_eq!(matrix.len(), n * n, "dense sink: matrix must be n × n");
+        Self {
+            full_to_free: identity,
+            sink: Sink::Dense { n, matrix },
+            overflow: false,
+        }
+    }
+
+    /// The map `k ↦ k` on `n` DOFs, for [`HessianTriplets::dense`].
+    pub fn identity_map(n: usize) -> Vec<u32> {
+        (0..n as u32).collect()
+    }
+
+    /// Adds `value` at `(row, col)` (full DOF indices). Upper-triangle entries are ignored.
+    #[inline]
+    pub fn push(&mut self, row: usize, col: usize, value: f64) {
+        if row < col {
+            return;
+        }
+        let (fr, fc) = (self.full_to_free[row], self.full_to_free[col]);
+        if fr == FIXED_DOF || fc == FIXED_DOF {
+            return;
+        }
+        match &mut self.sink {
+            Sink::Pattern { rows, cols } => {
+                rows.push(fr);
+                cols.push(fc);
+            }
+            Sink::Values {
+                slots,
+                values,
+                cursor,
+            } => {
+                match slots.get(*cursor) {
+                    Some(&s) => values[s as usize] += value,
+                    None => self.overflow = true,
+                }
+                *cursor += 1;
+            }
+            Sink::Dense { n, matrix } => {
+                let (r, c) = (fr as usize, fc as usize);
+                matrix[r * *n + c] += value;
+                if r != c {
+                    matrix[c * *n + r] += value;
+                }
+            }
+        }
+    }
+
+    /// Adds the 3×3 block `k` at node rows `a`, node columns `b` (lower part kept).
+    #[inline]
+    pub fn push_block(&mut self, a: usize, b: usize, k: &Matrix3<f64>) {
+        for j in 0..3 {
+            for i in 0..3 {
+                self.push(3 * a + i, 3 * b + j, k[(i, j)]);
+            }
+        }
+    }
+
+    /// Adds `k` at block `(a, b)` and `kᵀ` at block `(b, a)` for `a ≠ b`, pushing only the
+    /// lower copy.
+    #[inline]
+    pub fn push_block_pair(&mut self, a: usize, b: usize, k: &Matrix3<f64>) {
+        if a > b {
+            self.push_block(a, b, k);
+        } else {
+            self.push_block(b, a, &k.transpose());
+        }
+    }
+
+    /// Whether more entries were pushed than the recorded pattern holds (the topology changed).
+    pub fn mismatched(&self) -> bool {
+        match &self.sink {
+            Sink::Values { slots, cursor, .. } => self.overflow || *cursor != slots.len(),
+            _ => false,
+        }
+    }
+}

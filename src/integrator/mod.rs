@@ -1,0 +1,263 @@
+//! Time-integration rules, each reduced to one minimisation.
+//!
+//! Every implicit rule advances `(xⁿ, vⁿ)` by minimising the incremental potential
+//!
+//! $$ g(y) = \frac{1}{2 c h^2} \lVert y - \hat y \rVert_M^2 + E(y), $$
+//!
+//! whose stationarity condition `M (y − ŷ)/(c h²) = f(y)` is the update itself. An integrator is
+//! therefore small: it supplies the weight `c h²` and predictor `ŷ` ([`Plan::Implicit`]) and
+//! rebuilds `(xⁿ⁺¹, vⁿ⁺¹)` from the minimiser `y*` ([`Integrator::rebuild`]). Explicit rules
+//! return the new state directly ([`Plan::Explicit`]) and never cause a Hessian to be assembled.
+//!
+//! - [`TwoRuleFamily`]: the two-rule family `(β, θ, γ)` with presets forward Euler, symplectic
+//!   Euler, backward Euler, trapezoid and implicit midpoint;
+//! - [`Bdf2`]: the two-step backward differentiation formula (first step backward Euler);
+//! - [`Newmark`]: Newmark-β with user-set `(β_N, γ_N)`.
+//!
+//! [`Method`] names them all for scene files and the command line.
+
+mod bdf2;
+mod family;
+mod newmark;
+
+pub use bdf2::Bdf2;
+pub use family::TwoRuleFamily;
+pub use newmark::Newmark;
+
+use crate::error::ModelError;
+
+/// What the stepper must do for one step.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Plan {
+    /// An explicit rule computed the new state itself.
+    Explicit {
+        /// positions xⁿ⁺¹, m
+        x: Vec<f64>,
+        /// velocities vⁿ⁺¹, m/s
+        v: Vec<f64>,
+    },
+    /// Minimise `g(y) = ‖y − ŷ‖²_M / (2 weight) + E(y)`, then call [`Integrator::rebuild`].
+    Implicit {
+        /// `c h²`, s²
+        weight: f64,
+        /// the predictor ŷ (full length; fixed entries ignored), m
+        predictor: Vec<f64>,
+        /// `∂xⁿ⁺¹/∂y` (1/γ): converts a Newton step on `y` into a step on `xⁿ⁺¹`
+        position_scale: f64,
+    },
+}
+
+/// The state an integrator advances and what it may evaluate.
+pub struct StepInput<'a> {
+    /// positions xⁿ (full), m
+    pub x: &'a [f64],
+    /// velocities vⁿ (full), m/s
+    pub v: &'a [f64],
+    /// step h, s
+    pub h: f64,
+    /// inverse mass per DOF, 1/kg
+    pub inverse_mass: &'a [f64],
+}
+
+/// Forces `f(x) = −∇E(x)` (full length), evaluated on demand.
+pub type ForceFn<'a> = dyn FnMut(&[f64], &mut [f64]) + 'a;
+
+/// A time-integration rule. See the [module docs](self).
+pub trait Integrator: Send {
+    /// A human-readable name with parameters.
+    fn name(&self) -> String;
+
+    /// Theoretical order of accuracy.
+    fn order(&self) -> u32;
+
+    /// Whether the rule is explicit (no minimisation, no Hessian).
+    fn is_explicit(&self) -> bool;
+
+    /// Plans the step from `input`; `force` evaluates `f(x)`.
+    fn plan(&mut self, input: &StepInput, force: &mut ForceFn) -> Plan;
+
+    /// Rebuilds `(xⁿ⁺¹, vⁿ⁺¹)` from the minimiser `y` (full length) of an implicit plan, writing
+    /// into `x_new`, `v_new`, and records any history the rule keeps. Only called after an
+    /// implicit plan whose minimisation succeeded.
+    fn rebuild(&mut self, input: &StepInput, y: &[f64], x_new: &mut [f64], v_new: &mut [f64]);
+
+    /// Forgets multistep history (after a restart or a change of `h`).
+    fn reset(&mut self) {}
+}
+
+/// `out = M⁻¹ f(x)` helper.
+pub(crate) fn acceleration(
+    x: &[f64],
+    inverse_mass: &[f64],
+    force: &mut ForceFn,
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    out.resize(x.len(), 0.0);
+    force(x, out);
+    for (a, w) in out.iter_mut().zip(inverse_mass) {
+        *a *= w;
+    }
+}
+
+/// The integration rules by name.
+///
+/// ```
+/// use optistep::integrator::Method;
+/// let m = Method::from_name("implicit-midpoint").unwrap();
+/// assert_eq!(m.build().order(), 2);
+/// assert!(Method::from_name("runge-kutta").is_none());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// `x¹ = x⁰ + h v⁰`, `v¹ = v⁰ + h M⁻¹ f(x⁰)`
+    ForwardEuler,
+    /// `v¹ = v⁰ + h M⁻¹ f(x⁰)`, `x¹ = x⁰ + h v¹`
+    SymplecticEuler,
+    /// `(β, θ, γ) = (1, 1, 1)`
+    BackwardEuler,
+    /// `(β, θ, γ) = (½, ½, 1)`
+    Trapezoid,
+    /// `(β, θ, γ) = (½, 1, ½)`
+    ImplicitMidpoint,
+    /// two-step BDF
+    Bdf2,
+    /// Newmark-β
+    Newmark {
+        /// β_N ∈ (0, ½]
+        beta: f64,
+        /// γ_N ∈ [½, 1]
+        gamma: f64,
+    },
+    /// the general two-rule family
+    Family {
+        /// β ∈ [0, 1]
+        beta: f64,
+        /// θ ∈ [0, 1]
+        theta: f64,
+        /// γ ∈ [0, 1]
+        gamma: f64,
+    },
+}
+
+impl Method {
+    /// All method names accepted by [`Method::from_name`].
+    pub const NAMES: [&'static str; 8] = [
+        "forward-euler",
+        "symplectic-euler",
+        "backward-euler",
+        "trapezoid",
+        "implicit-midpoint",
+        "bdf2",
+        "newmark",
+        "family",
+    ];
+
+    /// Parses a method name; `newmark` gets `(¼, ½)` and `family` backward Euler's parameters,
+    /// to be changed with [`Method::with_parameters`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Some(match name {
+            "forward-euler" => Method::ForwardEuler,
+            "symplectic-euler" => Method::SymplecticEuler,
+            "backward-euler" => Method::BackwardEuler,
+            "trapezoid" => Method::Trapezoid,
+            "implicit-midpoint" => Method::ImplicitMidpoint,
+            "bdf2" => Method::Bdf2,
+            "newmark" => Method::Newmark {
+                beta: 0.25,
+                gamma: 0.5,
+            },
+            "family" => Method::Family {
+                beta: 1.0,
+                theta: 1.0,
+                gamma: 1.0,
+            },
+            _ => return None,
+        })
+    }
+
+    /// The name of the method (without parameters).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::ForwardEuler => "forward-euler",
+            Method::SymplecticEuler => "symplectic-euler",
+            Method::BackwardEuler => "backward-euler",
+            Method::Trapezoid => "trapezoid",
+            Method::ImplicitMidpoint => "implicit-midpoint",
+            Method::Bdf2 => "bdf2",
+            Method::Newmark { .. } => "newmark",
+            Method::Family { .. } => "family",
+        }
+    }
+
+    /// Sets the parameters of `newmark` (`beta`, `gamma`) or `family` (`beta`, `theta`,
+    /// `gamma`); `None` keeps the current value. Validates ranges.
+    pub fn with_parameters(
+        self,
+        beta: Option<f64>,
+        theta: Option<f64>,
+        gamma: Option<f64>,
+    ) -> Result<Self, ModelError> {
+        let check = |setting: &'static str, v: f64, lo: f64, hi: f64, open_lo: bool| {
+            let ok = v.is_finite() && v <= hi && if open_lo { v > lo } else { v >= lo };
+            if ok {
+                Ok(v)
+            } else {
+                let bracket = if open_lo { "(" } else { "[" };
+                Err(ModelError::Setting {
+                    setting,
+                    problem: format!("must be in {bracket}{lo}, {hi}], got {v}"),
+                })
+            }
+        };
+        match self {
+            Method::Newmark { beta: b, gamma: g } => Ok(Method::Newmark {
+                beta: check("integrator.beta", beta.unwrap_or(b), 0.0, 0.5, true)?,
+                gamma: check("integrator.gamma", gamma.unwrap_or(g), 0.5, 1.0, false)?,
+            }),
+            Method::Family {
+                beta: b,
+                theta: t,
+                gamma: g,
+            } => Ok(Method::Family {
+                beta: check("integrator.beta", beta.unwrap_or(b), 0.0, 1.0, false)?,
+                theta: check("integrator.theta", theta.unwrap_or(t), 0.0, 1.0, false)?,
+                gamma: check("integrator.gamma", gamma.unwrap_or(g), 0.0, 1.0, false)?,
+            }),
+            other => {
+                if beta.is_some() || theta.is_some() || gamma.is_some() {
+                    Err(ModelError::Setting {
+                        setting: "integrator",
+                        problem: format!(
+                            "beta/theta/gamma apply only to newmark and family, not {}",
+                            other.name()
+                        ),
+                    })
+                } else {
+                    Ok(other)
+                }
+            }
+        }
+    }
+
+    /// A fresh integrator for this method.
+    pub fn build(&self) -> Box<dyn Integrator> {
+        match *self {
+            Method::ForwardEuler => Box::new(TwoRuleFamily::forward_euler()),
+            Method::SymplecticEuler => Box::new(TwoRuleFamily::symplectic_euler()),
+            Method::BackwardEuler => Box::new(TwoRuleFamily::backward_euler()),
+            Method::Trapezoid => Box::new(TwoRuleFamily::trapezoid()),
+            Method::ImplicitMidpoint => Box::new(TwoRuleFamily::implicit_midpoint()),
+            Method::Bdf2 => Box::new(Bdf2::new()),
+            Method::Newmark { beta, gamma } => Box::new(Newmark::new(beta, gamma)),
+            Method::Family { beta, theta, gamma } => {
+                Box::new(TwoRuleFamily::new(beta, theta, gamma))
+            }
+        }
+    }
+
+    /// Whether the method is explicit.
+    pub fn is_explicit(&self) -> bool {
+        self.build().is_explicit()
+    }
+}

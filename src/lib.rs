@@ -1,0 +1,31 @@
+//! # optistep
+//!
+//! Implicit time integration of mechanical systems as minimisation. Every implicit step —
+//! backward Euler, trapezoid, implicit midpoint, BDF2, Newmark, the two-rule family — is the
+//! minimiser of the incremental potential
+//!
+//! $$ g(y) = \frac{1}{2 c h^2} \lVert y - \hat y \rVert_M^2 + E(y), $$
+//!
+//! found by Newton–Raphson with a line search (an argmin `Solver`) over a sparse Cholesky
+//! (faer) whose symbolic analysis is reused across iterations and steps.
+//!
+//! - [`model`]: nodes, masses, pins and the free-DOF numbering;
+//! - [`energy`]: the [`energy::Energy`] trait and its terms;
+//! - [`integrator`]: the rules, each only `c`, `ŷ` and a rebuild;
+//! - [`solver`]: the minimiser and its statistics;
+//! - [`Simulation`]: all of it, one step at a time;
+//! - [`derivative_check`]: finite-difference checks for energy terms.
+#![warn(missing_docs)]
+#![deny(clippy::float_cmp)]
+
+pub mod derivative_check;
+pub mod energy;
+pub mod error;
+pub mod integrator;
+pub mod model;
+mod simulation;
+pub mod solver;
+
+pub use error::{ModelError, StepError};
+pub use model::System;
+pub use simulation::Simulation;

@@ -1,0 +1,311 @@
+//! A system, its energy, an integrator and the solver, advanced one step at a time.
+
+use crate::energy::{Energy, EnergySet};
+use crate::error::{ModelError, StepError};
+use crate::integrator::{Integrator, Method, Plan, StepInput};
+use crate::model::{DofMap, System};
+use crate::solver::{
+    Criterion, IncrementalPotential, InitialGuess, Newton, NewtonCache, SolverSettings, StepStats,
+    StepStatus, UnconvergedPolicy,
+};
+use argmin::core::Executor;
+use nalgebra::DVector;
+use std::time::Instant;
+
+/// A running simulation.
+///
+/// ```
+/// use optistep::{energy::{EnergySet, Gravity, Spring, Springs}, integrator::Method, Simulation, System};
+/// let mut system = System::new();
+/// system.add_node([0.0, 0.0, 0.0], [0.0; 3], 1.0, true).unwrap();
+/// system.add_node([0.0, -1.0, 0.0], [0.0; 3], 1.0, false).unwrap();
+/// let mut energy = EnergySet::new();
+/// energy.push(Springs::new(vec![Spring::new(0, 1, 100.0, 1.0)], 2).unwrap());
+/// energy.push(Gravity::new([0.0, -9.81, 0.0], &system.masses));
+/// let mut sim = Simulation::new(system, energy, Method::BackwardEuler, 0.01, Default::default()).unwrap();
+/// for _ in 0..10 {
+///     let stats = sim.step().unwrap();
+///     assert!(stats.newton_iterations <= 10);
+/// }
+/// assert!((sim.time() - 0.1).abs() < 1e-12);
+/// ```
+pub struct Simulation {
+    system: System,
+    energy: EnergySet,
+    method: Method,
+    integrator: Box<dyn Integrator>,
+    settings: SolverSettings,
+    dt: f64,
+    dof_map: DofMap,
+    dof_masses: Vec<f64>,
+    inverse_mass: Vec<f64>,
+    gravity: Option<[f64; 3]>,
+    cache: NewtonCache,
+    steps_taken: usize,
+    time: f64,
+}
+
+impl Simulation {
+    /// Validates the system, the step `dt` (s, finite and > 0) and the settings.
+    pub fn new(
+        system: System,
+        energy: EnergySet,
+        method: Method,
+        dt: f64,
+        settings: SolverSettings,
+    ) -> Result<Self, ModelError> {
+        system.validate()?;
+        settings.validate()?;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ModelError::Setting {
+                setting: "integrator.dt",
+                problem: format!("must be finite and > 0 s, got {dt}"),
+            });
+        }
+        let dof_map = DofMap::new(&system.fixed);
+        let dof_masses = system.dof_masses();
+        let inverse_mass = dof_masses
+            .iter()
+            .zip(&dof_map.full_to_free)
+            .map(|(m, &f)| {
+                if f == crate::model::FIXED_DOF {
+                    0.0
+                } else {
+                    1.0 / m
+                }
+            })
+            .collect();
+        Ok(Self {
+            integrator: method.build(),
+            method,
+            system,
+            energy,
+            settings,
+            dt,
+            dof_map,
+            dof_masses,
+            inverse_mass,
+            gravity: None,
+            cache: NewtonCache::new(),
+            steps_taken: 0,
+            time: 0.0,
+        })
+    }
+
+    /// Declares the scene's gravity, used by [`InitialGuess::PredictorWithGravity`].
+    pub fn with_gravity(mut self, g: [f64; 3]) -> Self {
+        self.gravity = Some(g);
+        self
+    }
+
+    /// The current state.
+    pub fn system(&self) -> &System {
+        &self.system
+    }
+
+    /// The energy terms.
+    pub fn energy(&self) -> &EnergySet {
+        &self.energy
+    }
+
+    /// The method.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// The integrator.
+    pub fn integrator(&self) -> &dyn Integrator {
+        self.integrator.as_ref()
+    }
+
+    /// The solver settings.
+    pub fn settings(&self) -> &SolverSettings {
+        &self.settings
+    }
+
+    /// The time step h, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Steps taken.
+    pub fn steps_taken(&self) -> usize {
+        self.steps_taken
+    }
+
+    /// The Newton cache (pattern and factorisation sizes, last Hessian).
+    pub fn newton_cache(&self) -> &NewtonCache {
+        &self.cache
+    }
+
+    /// Potential energy `E(x)`, J.
+    pub fn potential_energy(&self) -> f64 {
+        self.energy.energy(&self.system.positions)
+    }
+
+    /// Kinetic plus potential energy, J.
+    pub fn total_energy(&self) -> f64 {
+        self.system.kinetic_energy() + self.potential_energy()
+    }
+
+    /// Advances one step of size `dt`.
+    pub fn step(&mut self) -> Result<StepStats, StepError> {
+        let start = Instant::now();
+        let step = self.steps_taken + 1;
+        let h = self.dt;
+        self.energy
+            .begin_step(&self.system.positions, &self.system.velocities, h);
+        let energy = &self.energy;
+        let mut force = |x: &[f64], f: &mut [f64]| {
+            f.fill(0.0);
+            energy.add_gradient(x, f);
+            for v in f.iter_mut() {
+                *v = -*v;
+            }
+        };
+        let x0 = self.system.positions.clone();
+        let v0 = self.system.velocities.clone();
+        let input = StepInput {
+            x: &x0,
+            v: &v0,
+            h,
+            inverse_mass: &self.inverse_mass,
+        };
+        let plan = self.integrator.plan(&input, &mut force);
+        let mut stats = StepStats {
+            step,
+            ..Default::default()
+        };
+        let (mut x1, mut v1) = match plan {
+            Plan::Explicit { x, v } => (x, v),
+            Plan::Implicit {
+                weight,
+                predictor,
+                position_scale,
+            } => {
+                if self.dof_map.free_len() == 0 {
+                    return Err(StepError::NothingToSolve);
+                }
+                let ip = IncrementalPotential::new(
+                    &self.energy,
+                    &self.dof_map,
+                    &x0,
+                    &predictor,
+                    &self.dof_masses,
+                    weight,
+                );
+                let mut y0 = ip.predictor().to_vec();
+                if let (InitialGuess::PredictorWithGravity, Some(g)) =
+                    (self.settings.initial_guess, self.gravity)
+                {
+                    for (i, &k) in self.dof_map.free_to_full.iter().enumerate() {
+                        y0[i] += weight * g[k as usize % 3];
+                    }
+                }
+                let newton = Newton::new(&mut self.cache, &self.settings, h, position_scale);
+                let result = Executor::new(&ip, newton)
+                    .configure(|s| {
+                        s.param(DVector::from_vec(y0))
+                            .max_iters(self.settings.max_iterations as u64)
+                    })
+                    .ctrlc(false)
+                    .timer(false)
+                    .run()
+                    .map_err(|e| StepError::Optimiser {
+                        step,
+                        reason: e.to_string(),
+                    })?;
+                let mut newton = result.solver;
+                let mut state = result.state;
+                stats = std::mem::take(&mut newton.stats);
+                stats.step = step;
+                let outcome = newton.outcome().cloned();
+                let y = state.take_param().ok_or_else(|| StepError::Optimiser {
+                    step,
+                    reason: "no final iterate".into(),
+                })?;
+                let final_gradient = newton.take_gradient().unwrap_or_else(|| {
+                    let mut g = DVector::zeros(y.len());
+                    ip.gradient_into(y.as_slice(), g.as_mut_slice());
+                    g
+                });
+                stats.gradient_residual = final_gradient.amax();
+                match outcome {
+                    Some(Ok(criterion)) => stats.criterion = criterion,
+                    other => {
+                        let reason = match other {
+                            Some(Err(r)) => r,
+                            _ => {
+                                format!("iteration cap of {} reached", self.settings.max_iterations)
+                            }
+                        };
+                        if y.iter().any(|v| !v.is_finite()) {
+                            return Err(StepError::NonFinite {
+                                step,
+                                quantity: "position",
+                            });
+                        }
+                        stats.criterion = Criterion::None;
+                        match self.settings.on_unconverged {
+                            UnconvergedPolicy::Error => {
+                                return Err(StepError::NotConverged {
+                                    step,
+                                    iterations: stats.newton_iterations,
+                                    reason,
+                                    residual: stats.step_residual,
+                                })
+                            }
+                            UnconvergedPolicy::Accept => {
+                                stats.status = StepStatus::Unconverged(reason);
+                            }
+                        }
+                    }
+                }
+                let mut y_full = x0.clone();
+                self.dof_map.scatter(y.as_slice(), &mut y_full);
+                let mut x1 = vec![0.0; x0.len()];
+                let mut v1 = vec![0.0; x0.len()];
+                self.integrator.rebuild(&input, &y_full, &mut x1, &mut v1);
+                (x1, v1)
+            }
+        };
+        // Fixed nodes stay where they are.
+        for (k, &f) in self.dof_map.full_to_free.iter().enumerate() {
+            if f == crate::model::FIXED_DOF {
+                x1[k] = x0[k];
+                v1[k] = 0.0;
+            }
+        }
+        if x1.iter().any(|v| !v.is_finite()) {
+            return Err(StepError::NonFinite {
+                step,
+                quantity: "position",
+            });
+        }
+        if v1.iter().any(|v| !v.is_finite()) {
+            return Err(StepError::NonFinite {
+                step,
+                quantity: "velocity",
+            });
+        }
+        self.system.positions = x1;
+        self.system.velocities = v1;
+        self.steps_taken = step;
+        self.time = step as f64 * h;
+        stats.time = self.time;
+        stats.energy = self.total_energy();
+        if !stats.energy.is_finite() {
+            return Err(StepError::NonFinite {
+                step,
+                quantity: "energy",
+            });
+        }
+        stats.timings.total = start.elapsed();
+        Ok(stats)
+    }
+}

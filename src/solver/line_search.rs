@@ -1,0 +1,279 @@
+//! Line searches along a Newton direction.
+//!
+//! `none`, `backtracking`, `more-thuente` and `hager-zhang` are argmin's solvers run as a nested
+//! `Executor` (except `none`, the full step); `robust-armijo` is ours: Armijo backtracking that
+//! also accepts a step whose energy change is at round-off level when the directional
+//! derivative proves progress, which is where stiff problems otherwise stall with
+//! `ΔE ≈ 1e-16 |E|`. Every variant shrinks the step on a non-finite trial, and a failed argmin
+//! search is retried with robust Armijo (counted in [`StepStats::line_search_failures`]). An
+//! argmin search that "succeeds" with a decrease below round-off (`1e-12 |g|`, where backtracking
+//! accepts a tiny step by luck and Newton stalls) counts as failed too.
+
+use super::{IncrementalPotential, StepStats};
+use argmin::core::{Executor, State, TerminationReason};
+use argmin::solver::linesearch::condition::ArmijoCondition;
+use argmin::solver::linesearch::{
+    BacktrackingLineSearch, HagerZhangLineSearch, LineSearch, MoreThuenteLineSearch,
+};
+use nalgebra::DVector;
+
+/// Armijo sufficient-decrease constant.
+const ARMIJO_C: f64 = 1e-4;
+/// Halvings before a backtracking search gives up (α ≥ 2⁻⁶⁰ ≈ 1e-18).
+const MAX_HALVINGS: u64 = 60;
+/// Iterations before a Moré–Thuente or Hager–Zhang search gives up.
+const MAX_WOLFE_ITERATIONS: u64 = 40;
+/// Relative size of an energy change that f64 sums cannot be trusted to resolve.
+const ROUND_OFF: f64 = 1e-12;
+
+/// The energy change below which a comparison of `g` values means nothing.
+fn noise(a: f64, b: f64) -> f64 {
+    ROUND_OFF * a.abs().max(b.abs())
+}
+
+/// The line-search variants, by their scene-file names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum LineSearchKind {
+    /// `none`: the full (possibly capped) step.
+    None,
+    /// `backtracking`: Armijo with `c = 1e-4`, halving (argmin).
+    Backtracking,
+    /// `robust-armijo` (default): Armijo plus round-off-aware acceptance (ours).
+    #[default]
+    RobustArmijo,
+    /// `more-thuente`: strong Wolfe, `c₁ = 1e-4`, `c₂ = 0.9` (argmin).
+    MoreThuente,
+    /// `hager-zhang`: approximate Wolfe (argmin).
+    HagerZhang,
+}
+
+impl LineSearchKind {
+    /// Every variant.
+    pub const ALL: [LineSearchKind; 5] = [
+        LineSearchKind::None,
+        LineSearchKind::Backtracking,
+        LineSearchKind::RobustArmijo,
+        LineSearchKind::MoreThuente,
+        LineSearchKind::HagerZhang,
+    ];
+
+    /// The scene-file name.
+    pub fn name(self) -> &'static str {
+        match self {
+            LineSearchKind::None => "none",
+            LineSearchKind::Backtracking => "backtracking",
+            LineSearchKind::RobustArmijo => "robust-armijo",
+            LineSearchKind::MoreThuente => "more-thuente",
+            LineSearchKind::HagerZhang => "hager-zhang",
+        }
+    }
+
+    /// Parses a scene-file name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// The accepted point of a line search.
+pub(crate) struct Accepted {
+    pub y: DVector<f64>,
+    pub cost: f64,
+    pub gradient: Option<DVector<f64>>,
+    pub alpha: f64,
+}
+
+fn trial(y: &DVector<f64>, d: &DVector<f64>, alpha: f64) -> DVector<f64> {
+    let mut t = y.clone();
+    t.axpy(alpha, d, 1.0);
+    t
+}
+
+/// Where a line search starts: the iterate, its cost and gradient, the direction and the
+/// largest step length allowed.
+pub(crate) struct Start<'a> {
+    pub y: &'a DVector<f64>,
+    pub cost: f64,
+    pub grad: &'a DVector<f64>,
+    pub d: &'a DVector<f64>,
+    pub alpha_max: f64,
+}
+
+/// Searches along `d` from `y`, first trying `alpha_max`.
+pub(crate) fn search(
+    kind: LineSearchKind,
+    ip: &IncrementalPotential,
+    start: Start,
+    stats: &mut StepStats,
+) -> Result<Accepted, String> {
+    let Start { y, cost, grad, d, alpha_max } = start;
+    let before = ip.counters();
+    let result = match kind {
+        LineSearchKind::None => full_step(ip, y, d, alpha_max),
+        LineSearchKind::RobustArmijo => robust_armijo(ip, y, cost, grad, d, alpha_max),
+        LineSearchKind::Backtracking | LineSearchKind::MoreThuente | LineSearchKind::HagerZhang => {
+            match argmin_search(kind, ip, y, cost, grad, d, alpha_max) {
+                // A decrease below round-off is luck, not progress: treat it as a failure.
+                Some(a) if a.cost.is_finite() && cost - a.cost > noise(cost, a.cost) => Ok(a),
+                _ => {
+                    stats.line_search_failures += 1;
+                    robust_armijo(ip, y, cost, grad, d, alpha_max)
+                }
+            }
+        }
+    };
+    let after = ip.counters();
+    stats.ls_evaluations += after.0 - before.0;
+    stats.ls_gradient_evaluations += after.1 - before.1;
+    stats.non_finite_trials += after.2 - before.2;
+    result
+}
+
+fn evaluate(ip: &IncrementalPotential, t: &DVector<f64>) -> f64 {
+    let c = ip.value(t.as_slice());
+    if c.is_finite() {
+        c
+    } else {
+        f64::INFINITY
+    }
+}
+
+fn full_step(
+    ip: &IncrementalPotential,
+    y: &DVector<f64>,
+    d: &DVector<f64>,
+    alpha_max: f64,
+) -> Result<Accepted, String> {
+    let mut alpha = alpha_max;
+    for _ in 0..MAX_HALVINGS {
+        let t = trial(y, d, alpha);
+        let c = evaluate(ip, &t);
+        if c.is_finite() {
+            return Ok(Accepted {
+                y: t,
+                cost: c,
+                gradient: None,
+                alpha,
+            });
+        }
+        alpha *= 0.5;
+    }
+    Err("every trial point had a non-finite energy".into())
+}
+
+fn robust_armijo(
+    ip: &IncrementalPotential,
+    y: &DVector<f64>,
+    cost: f64,
+    grad: &DVector<f64>,
+    d: &DVector<f64>,
+    alpha_max: f64,
+) -> Result<Accepted, String> {
+    let slope = grad.dot(d);
+    let gnorm = grad.amax();
+    let mut alpha = alpha_max;
+    for _ in 0..MAX_HALVINGS {
+        let t = trial(y, d, alpha);
+        let c = evaluate(ip, &t);
+        if c.is_finite() {
+            let resolved = cost - c > noise(cost, c);
+            if resolved && c <= cost + ARMIJO_C * alpha * slope {
+                return Ok(Accepted {
+                    y: t,
+                    cost: c,
+                    gradient: None,
+                    alpha,
+                });
+            }
+            // An energy change below what f64 can resolve: let the gradient decide. The step
+            // must reduce both the directional derivative and the gradient's largest entry.
+            if (c - cost).abs() <= noise(cost, c) {
+                let mut g = DVector::zeros(t.len());
+                ip.gradient_into(t.as_slice(), g.as_mut_slice());
+                let slope_t = g.dot(d);
+                if slope_t.is_finite() && slope_t.abs() < slope.abs() && g.amax() <= gnorm {
+                    return Ok(Accepted {
+                        y: t,
+                        cost: c,
+                        gradient: Some(g),
+                        alpha,
+                    });
+                }
+            }
+        }
+        alpha *= 0.5;
+    }
+    Err(format!(
+        "no step along the Newton direction decreases the energy (slope {slope:.3e})"
+    ))
+}
+
+fn argmin_search(
+    kind: LineSearchKind,
+    ip: &IncrementalPotential,
+    y: &DVector<f64>,
+    cost: f64,
+    grad: &DVector<f64>,
+    d: &DVector<f64>,
+    alpha_max: f64,
+) -> Option<Accepted> {
+    type P = DVector<f64>;
+    macro_rules! run {
+        ($ls:expr, $iters:expr) => {{
+            let mut ls = $ls;
+            ls.search_direction(d.clone());
+            ls.initial_step_length(alpha_max).ok()?;
+            let res = Executor::new(ip, ls)
+                .configure(|s| {
+                    s.param(y.clone())
+                        .gradient(grad.clone())
+                        .cost(cost)
+                        .max_iters($iters)
+                })
+                .ctrlc(false)
+                .timer(false)
+                .run()
+                .ok()?;
+            let mut state = res.state;
+            if state.get_termination_reason() != Some(&TerminationReason::SolverConverged) {
+                return None;
+            }
+            let cost = state.get_cost();
+            let gradient = state.take_gradient();
+            let t = state.take_param()?;
+            let alpha = (&t - y).dot(d) / d.dot(d);
+            Some(Accepted {
+                y: t,
+                cost,
+                gradient,
+                alpha,
+            })
+        }};
+    }
+    match kind {
+        LineSearchKind::Backtracking => {
+            let ls: BacktrackingLineSearch<P, P, ArmijoCondition<f64>, f64> =
+                BacktrackingLineSearch::new(ArmijoCondition::new(ARMIJO_C).ok()?)
+                    .rho(0.5)
+                    .ok()?;
+            let mut a = run!(ls, MAX_HALVINGS)?;
+            // Armijo needs no gradient; argmin's state may still carry the initial one.
+            a.gradient = None;
+            Some(a)
+        }
+        LineSearchKind::MoreThuente => {
+            let ls: MoreThuenteLineSearch<P, P, f64> = MoreThuenteLineSearch::new()
+                .with_c(ARMIJO_C, 0.9)
+                .ok()?
+                .with_bounds(f64::EPSILON * alpha_max, alpha_max)
+                .ok()?;
+            run!(ls, MAX_WOLFE_ITERATIONS)
+        }
+        LineSearchKind::HagerZhang => {
+            let ls: HagerZhangLineSearch<P, P, f64> = HagerZhangLineSearch::new()
+                .with_bounds(f64::EPSILON * alpha_max, alpha_max)
+                .ok()?;
+            run!(ls, MAX_WOLFE_ITERATIONS)
+        }
+        _ => None,
+    }
+}

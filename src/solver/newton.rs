@@ -1,0 +1,404 @@
+//! Newton–Raphson with a line search, as an argmin `Solver`.
+
+use super::assembly::HessianPattern;
+use super::line_search::{self, Accepted};
+use super::linear::SparseCholesky;
+use super::{Criterion, IncrementalPotential, IterationRecord, SolverSettings, StepStats};
+use argmin::core::{
+    ArgminError, Error, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV,
+};
+use argmin::kv;
+use nalgebra::DVector;
+use std::time::Instant;
+
+/// First relative regularisation `μ / max_i(H_ii/m_i)` tried after a failed factorisation.
+const MU_FIRST: f64 = 1e-4;
+/// Largest relative regularisation before falling back to the gradient direction.
+const MU_LAST: f64 = 1e4;
+
+/// What Newton keeps between steps: the Hessian pattern, its symbolic factorisation and the
+/// buffers of the numeric one. Valid for as long as the energy terms' topology holds; a change
+/// is detected during assembly and triggers a new analysis.
+#[derive(Debug, Default)]
+pub struct NewtonCache {
+    pattern: Option<HessianPattern>,
+    cholesky: Option<SparseCholesky>,
+    values: Vec<f64>,
+    rhs: Vec<f64>,
+    /// relative μ of the last regularised factorisation (0 if it needed none)
+    last_mu: f64,
+}
+
+impl NewtonCache {
+    /// An empty cache.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// `(n, nnz of the lower triangle of H, nnz of L)` once a Hessian has been factorised.
+    pub fn sizes(&self) -> Option<(usize, usize, usize)> {
+        match (&self.pattern, &self.cholesky) {
+            (Some(p), Some(c)) => Some((p.n, p.nnz(), c.factor_nnz())),
+            _ => None,
+        }
+    }
+
+    /// The last assembled Hessian as `(col_ptr, row_idx, values)` of its lower triangle.
+    pub fn hessian(&self) -> Option<(&[usize], &[usize], &[f64])> {
+        self.pattern.as_ref().map(|p| {
+            (
+                p.col_ptr.as_slice(),
+                p.row_idx.as_slice(),
+                self.values.as_slice(),
+            )
+        })
+    }
+
+    /// Assembles `H(y)` into the cache, (re)building pattern and analysis when needed.
+    pub(crate) fn assemble(
+        &mut self,
+        ip: &IncrementalPotential,
+        y: &[f64],
+        settings: &SolverSettings,
+        stats: &mut StepStats,
+    ) -> Result<(), String> {
+        let map = ip.dof_map();
+        let energy = ip.energy();
+        let n = ip.dim();
+        stats.hessian_assembled = true;
+        let fresh = ip.with_full(y, |x| {
+            let usable = self.pattern.as_ref().is_some_and(|p| p.n == n);
+            usable
+                && self.pattern.as_ref().is_some_and(|p| {
+                    p.assemble(
+                        energy,
+                        x,
+                        &map.full_to_free,
+                        settings.hessian,
+                        ip.inertia(),
+                        &mut self.values,
+                    )
+                })
+        });
+        if fresh {
+            return Ok(());
+        }
+        let pattern = ip.with_full(y, |x| {
+            HessianPattern::build(energy, x, &map.full_to_free, n)
+        });
+        ip.with_full(y, |x| {
+            pattern.assemble(
+                energy,
+                x,
+                &map.full_to_free,
+                settings.hessian,
+                ip.inertia(),
+                &mut self.values,
+            )
+        });
+        let t = Instant::now();
+        self.cholesky = Some(SparseCholesky::analyse(
+            n,
+            &pattern.col_ptr,
+            &pattern.row_idx,
+            settings.parallelism,
+        )?);
+        stats.timings.factorization += t.elapsed();
+        stats.symbolic_factorizations += 1;
+        self.pattern = Some(pattern);
+        Ok(())
+    }
+
+    /// Solves `H d = −∇g` with regularisation on failure, then the gradient fallback; returns a
+    /// descent direction.
+    pub(crate) fn direction(
+        &mut self,
+        ip: &IncrementalPotential,
+        grad: &DVector<f64>,
+        stats: &mut StepStats,
+    ) -> DVector<f64> {
+        let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
+            unreachable!("direction() is only called after assemble()");
+        };
+        let inertia = ip.inertia();
+        let weight_scale = pattern
+            .diagonal
+            .iter()
+            .zip(inertia)
+            .map(|(&s, &w)| self.values[s as usize] / w)
+            .fold(0.0f64, f64::max);
+        // μ is relative to the largest H_ii / (m_i/(c h²)); the shift is μ_rel · w_i · scale.
+        let mut mu_rel = if self.last_mu > 0.0 {
+            (self.last_mu / 10.0).max(MU_FIRST)
+        } else {
+            0.0
+        };
+        let mut applied = 0.0;
+        loop {
+            if (mu_rel - applied).abs() > 0.0 {
+                for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
+                    self.values[s as usize] += (mu_rel - applied) * w * weight_scale;
+                }
+                applied = mu_rel;
+                stats.regularizations += 1;
+            }
+            let t = Instant::now();
+            stats.numeric_factorizations += 1;
+            let ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
+            stats.timings.factorization += t.elapsed();
+            if ok {
+                let t = Instant::now();
+                self.rhs.clear();
+                self.rhs.extend(grad.iter().map(|g| -g));
+                chol.solve_in_place(&mut self.rhs);
+                stats.timings.solve += t.elapsed();
+                let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
+                if slope < 0.0 && slope.is_finite() {
+                    self.last_mu = mu_rel;
+                    // Leave the stored Hessian unregularised for export.
+                    if applied > 0.0 {
+                        for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
+                            self.values[s as usize] -= applied * w * weight_scale;
+                        }
+                    }
+                    return DVector::from_column_slice(&self.rhs);
+                }
+                stats.non_descent_directions += 1;
+            }
+            mu_rel = if mu_rel == 0.0 {
+                MU_FIRST
+            } else {
+                mu_rel * 10.0
+            };
+            if mu_rel > MU_LAST {
+                break;
+            }
+        }
+        if applied > 0.0 {
+            for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
+                self.values[s as usize] -= applied * w * weight_scale;
+            }
+        }
+        stats.gradient_fallbacks += 1;
+        self.last_mu = MU_LAST;
+        DVector::from_iterator(grad.len(), grad.iter().zip(inertia).map(|(g, w)| -g / w))
+    }
+}
+
+/// Newton–Raphson with a line search on the incremental potential: see the
+/// [module docs](crate::solver). Run it through argmin's `Executor`, or let
+/// [`crate::Simulation`] do so.
+pub struct Newton<'c> {
+    cache: &'c mut NewtonCache,
+    settings: SolverSettings,
+    h: f64,
+    position_scale: f64,
+    /// statistics of this step so far
+    pub stats: StepStats,
+    gradient: Option<DVector<f64>>,
+    initial_gradient_norm: f64,
+    step_converged: bool,
+    outcome: Option<Result<Criterion, String>>,
+    start: Instant,
+}
+
+impl<'c> Newton<'c> {
+    /// A Newton solve for one step of size `h` (s) whose unknown maps onto `xⁿ⁺¹` with factor
+    /// `position_scale` (1/γ).
+    pub fn new(
+        cache: &'c mut NewtonCache,
+        settings: &SolverSettings,
+        h: f64,
+        position_scale: f64,
+    ) -> Self {
+        Self {
+            cache,
+            settings: settings.clone(),
+            h,
+            position_scale,
+            stats: StepStats::default(),
+            gradient: None,
+            initial_gradient_norm: 0.0,
+            step_converged: false,
+            outcome: None,
+            start: Instant::now(),
+        }
+    }
+
+    /// `Some(Ok(criterion))` once converged, `Some(Err(reason))` after a failure.
+    pub fn outcome(&self) -> Option<&Result<Criterion, String>> {
+        self.outcome.as_ref()
+    }
+
+    /// The gradient at the current iterate, if known.
+    pub fn take_gradient(&mut self) -> Option<DVector<f64>> {
+        self.gradient.take()
+    }
+}
+
+type NewtonState = IterState<DVector<f64>, DVector<f64>, (), (), (), f64>;
+
+fn inner<'p, 'a>(
+    problem: &Problem<&'p IncrementalPotential<'a>>,
+) -> Result<&'p IncrementalPotential<'a>, Error> {
+    problem.problem.ok_or_else(|| {
+        ArgminError::PotentialBug {
+            text: "Newton: problem missing".into(),
+        }
+        .into()
+    })
+}
+
+impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
+    fn name(&self) -> &str {
+        "Newton with line search"
+    }
+
+    fn init(
+        &mut self,
+        problem: &mut Problem<&'p IncrementalPotential<'a>>,
+        state: NewtonState,
+    ) -> Result<(NewtonState, Option<KV>), Error> {
+        let ip = inner(problem)?;
+        let y = state
+            .get_param()
+            .ok_or_else(|| ArgminError::NotInitialized {
+                text: "Newton needs an initial guess".into(),
+            })?;
+        let t = Instant::now();
+        let cost = ip.value(y.as_slice());
+        let mut g = DVector::zeros(y.len());
+        ip.gradient_into(y.as_slice(), g.as_mut_slice());
+        self.stats.timings.assembly += t.elapsed();
+        if !cost.is_finite() || g.iter().any(|v| !v.is_finite()) {
+            self.outcome = Some(Err(
+                "the energy or its gradient is non-finite at the initial guess".into(),
+            ));
+        }
+        self.initial_gradient_norm = g.amax();
+        self.gradient = Some(g);
+        Ok((state.cost(cost), None))
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<&'p IncrementalPotential<'a>>,
+        mut state: NewtonState,
+    ) -> Result<(NewtonState, Option<KV>), Error> {
+        let ip = inner(problem)?;
+        let y = state
+            .take_param()
+            .ok_or_else(|| ArgminError::PotentialBug {
+                text: "Newton: no parameter".into(),
+            })?;
+        let cost = state.get_cost();
+        let t = Instant::now();
+        let grad = match self.gradient.take() {
+            Some(g) => g,
+            None => {
+                let mut g = DVector::zeros(y.len());
+                ip.gradient_into(y.as_slice(), g.as_mut_slice());
+                g
+            }
+        };
+        self.stats.timings.assembly += t.elapsed();
+        let gnorm = grad.amax();
+        if !gnorm.is_finite() {
+            self.outcome = Some(Err("the gradient became non-finite".into()));
+            return Ok((state.param(y).cost(cost), None));
+        }
+        self.stats.gradient_residual = gnorm;
+        if gnorm == 0.0 || gnorm <= self.settings.gradient_tolerance * self.initial_gradient_norm {
+            self.outcome = Some(Ok(Criterion::Gradient));
+            self.gradient = Some(grad);
+            return Ok((state.param(y).cost(cost), None));
+        }
+
+        let t = Instant::now();
+        if let Err(reason) = self
+            .cache
+            .assemble(ip, y.as_slice(), &self.settings, &mut self.stats)
+        {
+            self.outcome = Some(Err(reason));
+            return Ok((state.param(y).cost(cost), None));
+        }
+        self.stats.timings.assembly += t.elapsed();
+        let d = self.cache.direction(ip, &grad, &mut self.stats);
+        self.stats.newton_iterations += 1;
+
+        let dnorm = d.amax();
+        let residual = dnorm * self.position_scale / self.h;
+        self.stats.step_residual = residual;
+        if residual < self.settings.tolerance {
+            self.step_converged = true;
+        }
+
+        let t = Instant::now();
+        let mut alpha_max = ip.max_step_fraction(y.as_slice(), d.as_slice()).min(1.0);
+        if let Some(cap) = self.settings.max_step {
+            if dnorm > 0.0 {
+                alpha_max = alpha_max.min(cap / dnorm);
+            }
+        }
+        if alpha_max.is_nan() || alpha_max <= 0.0 {
+            self.stats.timings.line_search += t.elapsed();
+            self.outcome = Some(Err(format!(
+                "the step bound allows no motion (α_max = {alpha_max:e})"
+            )));
+            return Ok((state.param(y).cost(cost), None));
+        }
+        let start = line_search::Start {
+            y: &y,
+            cost,
+            grad: &grad,
+            d: &d,
+            alpha_max,
+        };
+        let accepted = line_search::search(self.settings.line_search, ip, start, &mut self.stats);
+        self.stats.timings.line_search += t.elapsed();
+        match accepted {
+            Ok(Accepted {
+                y: y_new,
+                cost: c_new,
+                gradient,
+                alpha,
+            }) => {
+                if self.settings.record_history {
+                    self.stats.history.push(IterationRecord {
+                        gradient_norm: gnorm,
+                        step_residual: residual,
+                        step_length: alpha,
+                        energy: c_new,
+                        elapsed: self.start.elapsed().as_secs_f64(),
+                    });
+                }
+                self.gradient = gradient;
+                if self.step_converged {
+                    self.outcome = Some(Ok(Criterion::Step));
+                }
+                let kv = kv!("residual" => residual; "alpha" => alpha; "gradient" => gnorm;);
+                Ok((state.param(y_new).cost(c_new), Some(kv)))
+            }
+            Err(reason) => {
+                if self.step_converged {
+                    // The full step is below tolerance already: converged where we stand.
+                    self.outcome = Some(Ok(Criterion::Step));
+                } else {
+                    self.outcome = Some(Err(format!("line search failed: {reason}")));
+                }
+                self.gradient = Some(grad);
+                Ok((state.param(y).cost(cost), None))
+            }
+        }
+    }
+
+    fn terminate(&mut self, _state: &NewtonState) -> TerminationStatus {
+        match &self.outcome {
+            Some(Ok(_)) => TerminationStatus::Terminated(TerminationReason::SolverConverged),
+            Some(Err(reason)) => {
+                TerminationStatus::Terminated(TerminationReason::SolverExit(reason.clone()))
+            }
+            None => TerminationStatus::NotTerminated,
+        }
+    }
+}

@@ -1,0 +1,124 @@
+//! What the minimiser did in one step.
+
+use std::time::Duration;
+
+/// Which convergence criterion ended a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Criterion {
+    /// `‖Δx‖∞ / h < tolerance`
+    Step,
+    /// `‖∇g‖∞ ≤ gradient_tolerance · ‖∇g(y₀)‖∞`
+    Gradient,
+    /// explicit rule: nothing to converge
+    #[default]
+    Explicit,
+    /// none: iteration cap or failure
+    None,
+}
+
+impl Criterion {
+    /// Name for files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Criterion::Step => "step",
+            Criterion::Gradient => "gradient",
+            Criterion::Explicit => "explicit",
+            Criterion::None => "none",
+        }
+    }
+}
+
+/// Outcome of a step.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub enum StepStatus {
+    /// Converged (or explicit).
+    #[default]
+    Converged,
+    /// Not converged, accepted under the `accept` policy; the reason.
+    Unconverged(String),
+}
+
+impl StepStatus {
+    /// `converged` or `unconverged`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            StepStatus::Converged => "converged",
+            StepStatus::Unconverged(_) => "unconverged",
+        }
+    }
+}
+
+/// Wall time per stage.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// gradient and Hessian assembly
+    pub assembly: Duration,
+    /// numeric (and, when needed, symbolic) factorisation
+    pub factorization: Duration,
+    /// triangular solves
+    pub solve: Duration,
+    /// line search
+    pub line_search: Duration,
+    /// the whole step
+    pub total: Duration,
+}
+
+/// One Newton iteration, for convergence studies.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IterationRecord {
+    /// `‖∇g(y_k)‖∞` at the start of the iteration, N
+    pub gradient_norm: f64,
+    /// `‖Δx‖∞ / h` of the Newton step, m/s
+    pub step_residual: f64,
+    /// accepted step length α
+    pub step_length: f64,
+    /// `g` after the line search, J
+    pub energy: f64,
+    /// seconds since the step began, at the end of this iteration
+    pub elapsed: f64,
+}
+
+/// Everything counted during one step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepStats {
+    /// step number (1-based)
+    pub step: usize,
+    /// time at the end of the step, s
+    pub time: f64,
+    /// outcome
+    pub status: StepStatus,
+    /// criterion that fired
+    pub criterion: Criterion,
+    /// Newton directions computed
+    pub newton_iterations: usize,
+    /// energy evaluations inside line searches
+    pub ls_evaluations: usize,
+    /// gradient evaluations inside line searches
+    pub ls_gradient_evaluations: usize,
+    /// symbolic analyses (once per topology)
+    pub symbolic_factorizations: usize,
+    /// numeric factorisations, regularised retries included
+    pub numeric_factorizations: usize,
+    /// factorisations retried with `H + μM`
+    pub regularizations: usize,
+    /// directions that fell back to the gradient
+    pub gradient_fallbacks: usize,
+    /// directions rejected as not descending
+    pub non_descent_directions: usize,
+    /// trial points with non-finite energy or gradient (step shrunk)
+    pub non_finite_trials: usize,
+    /// line searches that failed (then retried with robust Armijo)
+    pub line_search_failures: usize,
+    /// whether a Hessian was assembled at all
+    pub hessian_assembled: bool,
+    /// final `‖Δx‖∞ / h`, m/s
+    pub step_residual: f64,
+    /// final `‖∇g‖∞`, N
+    pub gradient_residual: f64,
+    /// total energy (kinetic + potential) after the step, J
+    pub energy: f64,
+    /// per-stage wall time
+    pub timings: Timings,
+    /// per-iteration history (if requested)
+    pub history: Vec<IterationRecord>,
+}

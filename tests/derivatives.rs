@@ -1,0 +1,179 @@
+//! Every energy term, and the incremental potential itself, against finite differences.
+
+mod common;
+
+use approx::assert_relative_eq;
+use nalgebra::DMatrix;
+use optistep::derivative_check::check_energy;
+use optistep::energy::{Energy, EnergySet, Gravity, HessianMode, HessianTriplets, Spring, Springs};
+use optistep::model::DofMap;
+use optistep::solver::IncrementalPotential;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// Central differences with step ε^{1/3} ≈ 6e-6 on O(1) coordinates: truncation and round-off
+/// are both ~1e-10 relative, so 1e-6 leaves four orders of margin yet catches any wrong term.
+const FD_TOLERANCE: f64 = 1e-6;
+
+/// Random springs on `nodes` random nodes: rest lengths from 0 (zero-length springs) to twice
+/// the current length (strongly compressed), plus one nearly collapsed spring.
+fn random_springs(nodes: usize, seed: u64) -> (Springs, Vec<f64>) {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let x: Vec<f64> = (0..3 * nodes)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let mut springs = Vec::new();
+    for i in 0..nodes {
+        for j in (i + 1)..nodes {
+            if rng.random_bool(0.5) {
+                let len = ((0..3)
+                    .map(|c| (x[3 * i + c] - x[3 * j + c]).powi(2))
+                    .sum::<f64>())
+                .sqrt();
+                let rest = if rng.random_bool(0.2) {
+                    0.0
+                } else {
+                    len * rng.random_range(0.3..2.0)
+                };
+                springs.push(Spring::new(i, j, rng.random_range(1.0..1e3), rest));
+            }
+        }
+    }
+    // Nearly coincident ends: ℓ = 0.02 with L = 1 (the FD step 6e-6 must stay well below ℓ:
+    // truncation grows like kL/ℓ³).
+    let mut x = x;
+    for c in 0..3 {
+        x[3 * (nodes - 1) + c] = x[3 * (nodes - 2) + c] + if c == 0 { 0.02 } else { 0.0 };
+    }
+    springs.push(Spring::new(nodes - 2, nodes - 1, 50.0, 1.0));
+    (Springs::new(springs, nodes).unwrap(), x)
+}
+
+/// The one finite-difference check every term goes through.
+fn assert_derivatives(energy: &dyn Energy, x: &[f64]) {
+    let r = check_energy(energy, x);
+    assert!(
+        r.gradient_error < FD_TOLERANCE,
+        "{}: gradient error {:e}",
+        energy.name(),
+        r.gradient_error
+    );
+    assert!(
+        r.hessian_error < FD_TOLERANCE,
+        "{}: Hessian error {:e}",
+        energy.name(),
+        r.hessian_error
+    );
+    assert!(
+        r.projected_min_eigenvalue >= -1e-10,
+        "{}: projected Hessian has eigenvalue {:e} (relative)",
+        energy.name(),
+        r.projected_min_eigenvalue
+    );
+}
+
+macro_rules! derivative_tests {
+    ($($name:ident: $make:expr;)*) => {$(
+        #[test]
+        fn $name() {
+            for seed in 0..5u64 {
+                let (energy, x): (Box<dyn Energy>, Vec<f64>) = $make(seed);
+                assert_derivatives(energy.as_ref(), &x);
+            }
+        }
+    )*};
+}
+
+derivative_tests! {
+    springs_on_random_compressed_and_collapsed_states: |seed| {
+        let (s, x) = random_springs(7, seed);
+        (Box::new(s) as Box<dyn Energy>, x)
+    };
+    gravity: |seed| {
+        let x = common::perturbed(&[0.0; 12], 1.0, seed);
+        (Box::new(Gravity::new([0.3, -9.81, 0.1], &[1.0, 2.0, 0.5, 3.0])) as Box<dyn Energy>, x)
+    };
+    energy_set_of_springs_and_gravity: |seed| {
+        let (s, x) = random_springs(6, seed + 100);
+        let mut set = EnergySet::new();
+        set.push(s);
+        set.push(Gravity::new([0.0, -9.81, 0.0], &[1.0; 6]));
+        (Box::new(set) as Box<dyn Energy>, x)
+    };
+}
+
+#[test]
+fn projected_spring_hessian_is_psd_on_many_compressed_states() {
+    for seed in 0..50 {
+        let (s, x) = random_springs(6, 1000 + seed);
+        let r = check_energy(&s, &x);
+        assert!(
+            r.projected_min_eigenvalue >= -1e-10,
+            "seed {seed}: {:e}",
+            r.projected_min_eigenvalue
+        );
+    }
+}
+
+#[test]
+fn spring_with_coincident_ends_is_finite() {
+    for rest in [0.0, 1.0] {
+        let s = Springs::new(vec![Spring::new(0, 1, 10.0, rest)], 2).unwrap();
+        let x = [0.3, 0.2, 0.1, 0.3, 0.2, 0.1];
+        let mut g = [0.0; 6];
+        s.add_gradient(&x, &mut g);
+        let identity = HessianTriplets::identity_map(6);
+        for mode in [HessianMode::Exact, HessianMode::Projected] {
+            let mut h = vec![0.0; 36];
+            s.add_hessian(&x, mode, &mut HessianTriplets::dense(&identity, &mut h));
+            assert!(h.iter().all(|v| v.is_finite()));
+        }
+        assert!(g.iter().all(|v| v.is_finite()));
+        assert_relative_eq!(s.energy(&x), 0.5 * 10.0 * rest * rest);
+    }
+}
+
+/// The incremental potential: its gradient against its value and its assembled sparse Hessian
+/// against its gradient, with a fixed node in the system.
+#[test]
+fn incremental_potential_matches_finite_differences() {
+    for seed in 0..5u64 {
+        let (springs, x) = random_springs(6, 200 + seed);
+        let mut set = EnergySet::new();
+        set.push(springs);
+        set.push(Gravity::new([0.0, -9.81, 0.0], &[1.0; 6]));
+        let fixed = [true, false, false, false, false, false];
+        let map = DofMap::new(&fixed);
+        let masses: Vec<f64> = (0..18).map(|k| 0.5 + (k / 3) as f64 * 0.1).collect();
+        let predictor = common::perturbed(&x, 0.1, seed);
+        for mode in [HessianMode::Exact, HessianMode::Projected] {
+            let ip =
+                IncrementalPotential::new(&set, &map, &x, &predictor, &masses, 0.01 * 0.01 * 0.25);
+            let n = map.free_len();
+            let y0: Vec<f64> = common::perturbed(ip.predictor(), 0.05, seed + 7);
+            let f = |y: &Vec<f64>| -> Result<f64, anyhow::Error> { Ok(ip.value(y)) };
+            let fd = finitediff::vec::central_diff(&f)(&y0).unwrap();
+            let mut g = vec![0.0; n];
+            ip.gradient_into(&y0, &mut g);
+            let scale = g.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            assert!(common::max_diff(&g, &fd) / scale < FD_TOLERANCE);
+
+            let grad = |y: &Vec<f64>| -> Result<Vec<f64>, anyhow::Error> {
+                let mut g = vec![0.0; n];
+                ip.gradient_into(y, &mut g);
+                Ok(g)
+            };
+            let h_fd = finitediff::vec::central_hessian(&grad)(&y0).unwrap();
+            let h = ip.dense_hessian(&y0, HessianMode::Exact);
+            let h_fd = DMatrix::from_fn(n, n, |i, j| h_fd[i][j]);
+            assert!((&h - &h_fd).amax() / h.amax() < FD_TOLERANCE);
+            if mode == HessianMode::Projected {
+                let hp = ip.dense_hessian(&y0, mode);
+                // M/(c h²) + PSD: every eigenvalue at least the smallest inertia weight.
+                let min_w = ip.inertia().iter().copied().fold(f64::INFINITY, f64::min);
+                let e = hp.symmetric_eigen().eigenvalues.min();
+                assert!(e >= min_w * (1.0 - 1e-9), "λ_min {e} < {min_w}");
+            }
+        }
+    }
+}

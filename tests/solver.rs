@@ -1,0 +1,159 @@
+//! The minimiser: quadratic convergence, line searches, factorisation reuse, stiff cases.
+
+mod common;
+
+use optistep::energy::HessianMode;
+use optistep::integrator::Method;
+use optistep::solver::{Criterion, LineSearchKind, SolverSettings};
+
+#[test]
+fn newton_converges_quadratically_near_the_solution() {
+    // A stretched chain (no spring compressed, so projected = exact) far from equilibrium.
+    let (mut sys, springs) = common::chain(6, 500.0, 0.2, 0.15, 0.2);
+    for k in 3..sys.positions.len() {
+        sys.positions[k] *= 1.3;
+    }
+    let settings = SolverSettings {
+        tolerance: 1e-12,
+        record_history: true,
+        ..Default::default()
+    };
+    let mut sim = common::simulation(
+        &sys,
+        &springs,
+        Some([0.0, -9.81, 0.0]),
+        Method::BackwardEuler,
+        0.1,
+        settings,
+    );
+    let stats = sim.step().unwrap();
+    let g: Vec<f64> = stats.history.iter().map(|r| r.gradient_norm).collect();
+    assert!(g.len() >= 4, "too few iterations to see the rate: {g:?}");
+    // Above the round-off floor, the observed order log(g_{k+1}/g_k) / log(g_k/g_{k−1}) ≥ 1.8
+    // on the last resolved triple, and every full step was taken there.
+    let floor = 1e-9 * g[0];
+    let resolved: Vec<f64> = g.iter().copied().filter(|&v| v > floor).collect();
+    let n = resolved.len();
+    assert!(n >= 3, "{g:?}");
+    let q = (resolved[n - 1] / resolved[n - 2]).ln() / (resolved[n - 2] / resolved[n - 3]).ln();
+    assert!(q > 1.8, "observed order {q:.2}; gradient norms {g:?}");
+    let last = &stats.history[stats.history.len() - 1];
+    assert!((last.step_length - 1.0).abs() < 1e-15);
+}
+
+#[test]
+fn every_line_search_reaches_the_same_minimiser() {
+    let (sys, springs) = common::chain(6, 300.0, 0.2, 0.1, 0.2);
+    let g = Some([0.0, -9.81, 0.0]);
+    let h = 0.05;
+    let tolerance = 1e-8;
+    let mut results = Vec::new();
+    for ls in LineSearchKind::ALL {
+        for hessian in [HessianMode::Projected, HessianMode::Exact] {
+            let settings = SolverSettings {
+                line_search: ls,
+                tolerance,
+                hessian,
+                ..Default::default()
+            };
+            let mut sim = common::simulation(&sys, &springs, g, Method::BackwardEuler, h, settings);
+            let stats = sim.step().unwrap();
+            assert_ne!(stats.criterion, Criterion::None);
+            results.push((ls, hessian, sim.system().positions.clone()));
+        }
+    }
+    // The minimiser is unique here; each result is within the step criterion of it:
+    // ‖Δx‖∞ < tol·h per solve, so two results differ by at most a few of those.
+    for (ls, hessian, x) in &results[1..] {
+        let d = common::max_diff(x, &results[0].2);
+        assert!(
+            d < 4.0 * tolerance * h,
+            "{ls:?}/{hessian:?} differs by {d:e}"
+        );
+    }
+}
+
+#[test]
+fn symbolic_factorisation_happens_once_per_topology() {
+    let (sys, springs) = common::chain(8, 200.0, 0.2, 0.1, 0.1);
+    let mut sim = common::simulation(
+        &sys,
+        &springs,
+        Some([0.0, -9.81, 0.0]),
+        Method::ImplicitMidpoint,
+        0.01,
+        Default::default(),
+    );
+    let (mut symbolic, mut numeric) = (0, 0);
+    for _ in 0..100 {
+        let s = sim.step().unwrap();
+        symbolic += s.symbolic_factorizations;
+        numeric += s.numeric_factorizations;
+    }
+    assert_eq!(symbolic, 1);
+    assert!(numeric >= 100);
+}
+
+#[test]
+fn explicit_rules_never_assemble_a_hessian() {
+    let (sys, springs) = common::chain(8, 200.0, 0.2, 0.1, 0.1);
+    for method in [
+        Method::ForwardEuler,
+        Method::SymplecticEuler,
+        Method::Family {
+            beta: 0.0,
+            theta: 0.5,
+            gamma: 1.0,
+        },
+    ] {
+        let mut sim = common::simulation(
+            &sys,
+            &springs,
+            Some([0.0, -9.81, 0.0]),
+            method,
+            1e-3,
+            Default::default(),
+        );
+        for _ in 0..20 {
+            let s = sim.step().unwrap();
+            assert!(!s.hessian_assembled);
+            assert_eq!(
+                s.numeric_factorizations + s.symbolic_factorizations + s.newton_iterations,
+                0
+            );
+            assert_eq!(s.criterion, Criterion::Explicit);
+        }
+        assert!(sim.newton_cache().sizes().is_none());
+    }
+}
+
+#[test]
+fn very_stiff_springs_with_a_large_step_dissipate_under_backward_euler() {
+    // k = 1e8 N/m, h = 0.05 s: k h²/m = 2.5e7. Start stretched and kicked sideways.
+    let (mut sys, springs) = common::chain(6, 1e8, 0.2, 0.05, 0.1);
+    for k in 3..sys.positions.len() {
+        sys.positions[k] *= 1.01;
+    }
+    sys.velocities[10] = 3.0;
+    let g = Some([0.0, -9.81, 0.0]);
+    let mut sim = common::simulation(
+        &sys,
+        &springs,
+        g,
+        Method::BackwardEuler,
+        0.05,
+        Default::default(),
+    );
+    let e0 = sim.total_energy();
+    for step in 1..=40 {
+        let s = sim.step().unwrap();
+        let e = sim.total_energy();
+        assert!(e.is_finite());
+        assert!(
+            e <= e0 + 1e-6 * e0.abs(),
+            "step {step}: energy {e} above initial {e0}"
+        );
+        assert!(sim.system().positions.iter().all(|x| x.abs() < 10.0));
+        assert_ne!(s.criterion, Criterion::None);
+    }
+}
