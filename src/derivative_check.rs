@@ -1,8 +1,11 @@
 //! Finite-difference checks of energy terms: the gradient against the energy, the Hessian
 //! against the gradient (central differences from `finitediff`, step `ε^{1/3}`).
 //!
-//! Errors are relative, `‖a − fd‖∞ / max(‖a‖∞, ‖fd‖∞, 1e-8)`: the absolute floor keeps a
-//! vanishing derivative (a spring at rest) from turning round-off into a large ratio.
+//! Errors are relative, `‖a − fd‖∞ / max(‖a‖∞, ‖fd‖∞, floor)`. For the Hessian the floor is
+//! 1e-8; for the gradient it is the force a displacement of `1e-4 ℓ` would cause,
+//! `1e-4 ℓ ‖∇²E‖∞` with `ℓ = max(‖x‖∞, 1 mm)`: at a state of rest the analytic gradient is
+//! exactly zero while central differences carry an `O(h² E''')` truncation error, and that must
+//! not read as a 100 % error.
 
 use crate::energy::{Energy, HessianMode, HessianTriplets};
 use nalgebra::{DMatrix, SymmetricEigen};
@@ -24,13 +27,13 @@ pub struct DerivativeReport {
     pub checked_dofs: usize,
 }
 
-fn relative(a: &[f64], b: &[f64]) -> f64 {
+fn relative(a: &[f64], b: &[f64], floor: f64) -> f64 {
     let diff = a
         .iter()
         .zip(b)
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max);
-    let scale = a.iter().chain(b).map(|v| v.abs()).fold(1e-8, f64::max);
+    let scale = a.iter().chain(b).map(|v| v.abs()).fold(floor, f64::max);
     diff / scale
 }
 
@@ -74,7 +77,6 @@ pub fn check_energy(energy: &dyn Energy, x: &[f64]) -> DerivativeReport {
     let grad_fd = finitediff::vec::central_diff(&f)(&z0).unwrap_or_default();
     let g_full = full_gradient(x);
     let grad: Vec<f64> = dofs.iter().map(|&k| g_full[k]).collect();
-    let gradient_error = relative(&grad, &grad_fd);
 
     let g = |z: &Vec<f64>| -> Result<Vec<f64>, anyhow::Error> {
         let gf = full_gradient(&restrict(z));
@@ -97,7 +99,9 @@ pub fn check_energy(energy: &dyn Energy, x: &[f64]) -> DerivativeReport {
     };
     let exact = dense(HessianMode::Exact);
     let hess: Vec<f64> = exact.transpose().iter().copied().collect(); // row-major
-    let hessian_error = relative(&hess, &hess_fd);
+    let hessian_error = relative(&hess, &hess_fd, 1e-8);
+    let length = x.iter().fold(1e-3f64, |m, v| m.max(v.abs()));
+    let gradient_error = relative(&grad, &grad_fd, (1e-4 * length * exact.amax()).max(1e-8));
 
     let projected = dense(HessianMode::Projected);
     let scale = projected.amax();

@@ -14,15 +14,20 @@
 //! - [`integrator`]: the rules, each only `c`, `ŷ` and a rebuild;
 //! - [`solver`]: the minimiser and its statistics;
 //! - [`Simulation`]: all of it, one step at a time;
-//! - [`derivative_check`]: finite-difference checks for energy terms.
+//! - [`cloth`]: a generated spring cloth;
+//! - [`derivative_check`]: finite-difference checks for energy terms;
+//! - `scene` (feature `scene`): TOML scene files and the built-in scenes.
 #![warn(missing_docs)]
 #![deny(clippy::float_cmp)]
 
+pub mod cloth;
 pub mod derivative_check;
 pub mod energy;
 pub mod error;
 pub mod integrator;
 pub mod model;
+#[cfg(feature = "scene")]
+pub mod scene;
 mod simulation;
 pub mod solver;
 

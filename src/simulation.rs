@@ -45,6 +45,18 @@ pub struct Simulation {
     time: f64,
 }
 
+impl std::fmt::Debug for Simulation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Simulation")
+            .field("method", &self.integrator.name())
+            .field("dt", &self.dt)
+            .field("nodes", &self.system.node_count())
+            .field("energy", &self.energy)
+            .field("steps_taken", &self.steps_taken)
+            .finish()
+    }
+}
+
 impl Simulation {
     /// Validates the system, the step `dt` (s, finite and > 0) and the settings.
     pub fn new(

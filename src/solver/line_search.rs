@@ -105,7 +105,13 @@ pub(crate) fn search(
     start: Start,
     stats: &mut StepStats,
 ) -> Result<Accepted, String> {
-    let Start { y, cost, grad, d, alpha_max } = start;
+    let Start {
+        y,
+        cost,
+        grad,
+        d,
+        alpha_max,
+    } = start;
     let before = ip.counters();
     let result = match kind {
         LineSearchKind::None => full_step(ip, y, d, alpha_max),

@@ -9,6 +9,7 @@ use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -62,7 +63,12 @@ impl SparseCholesky {
             pattern,
             Side::Lower,
             SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            // Supernodal always: on the benchmark cloth faer's simplicial LLT was 2–10× slower
+            // (N = 24: 6.1 vs 2.0 ms; N = 64: 135 vs 22 ms; N = 128: 1.07 s vs 0.11 s).
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            },
         )
         .map_err(|e| format!("symbolic analysis failed: {e:?}"))?;
         let par = parallelism.par();

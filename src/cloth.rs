@@ -1,0 +1,272 @@
+//! A rectangular cloth of mass-spring type, generated from a few numbers.
+//!
+//! `N × N` vertices with spacing `size/(N−1)`; vertex `(i, j)` has index `j N + i`. Springs:
+//! structural `(i,j)–(i+1,j)`, `(i,j)–(i,j+1)`; shear, both diagonals of every quad; bending,
+//! `(i,j)–(i+2,j)`, `(i,j)–(i,j+2)`. A family with zero stiffness is left out entirely. Rest
+//! lengths are the initial distances, energy `k/2 (ℓ − L)²`.
+
+use crate::energy::Spring;
+use crate::error::ModelError;
+use crate::model::System;
+
+/// Largest resolution accepted (vertices per side): 1024² vertices is ~3M DOFs.
+pub const MAX_RESOLUTION: usize = 1024;
+
+/// How the cloth lies at the start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Orientation {
+    /// In the plane `y = origin.y`: `x` along `i`, `z` along `j` (the benchmark cloth).
+    #[default]
+    Horizontal,
+    /// In the plane `z = origin.z`: `x` along `i`, `y = origin.y − j·spacing` (row 0 on top).
+    Hanging,
+}
+
+/// Which vertices are pinned.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub enum Pinning {
+    /// none
+    None,
+    /// `(0, 0)` and `(N−1, 0)`: the two corners of row 0 (the top corners when hanging)
+    #[default]
+    Corners,
+    /// all four corners
+    AllCorners,
+    /// the whole of row 0
+    Edge,
+    /// these vertex indices
+    Vertices(Vec<usize>),
+}
+
+/// Parameters of a generated cloth.
+///
+/// ```
+/// use optistep::cloth::ClothSpec;
+/// let cloth = ClothSpec { resolution: 4, ..Default::default() }.build().unwrap();
+/// assert_eq!(cloth.system.node_count(), 16);
+/// // 2·4·3 structural + 2·9 shear springs, no bending by default
+/// assert_eq!(cloth.springs.len(), 24 + 18);
+/// assert_eq!(cloth.triangles.len(), 18);
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClothSpec {
+    /// vertices per side, N ∈ [2, 1024] (default 16)
+    pub resolution: usize,
+    /// side length, m (default 1)
+    pub size: f64,
+    /// total mass, kg, lumped equally over the vertices (default 1)
+    pub mass: f64,
+    /// structural spring stiffness, N/m (default 1000)
+    pub structural: f64,
+    /// shear spring stiffness, N/m (default 1000)
+    pub shear: f64,
+    /// bending spring stiffness, N/m (default 0)
+    pub bending: f64,
+    /// pinned vertices (default the two corners of row 0)
+    pub pinned: Pinning,
+    /// initial orientation (default horizontal)
+    pub orientation: Orientation,
+    /// position of vertex (0, 0), m (default the origin)
+    pub origin: [f64; 3],
+}
+
+impl Default for ClothSpec {
+    fn default() -> Self {
+        Self {
+            resolution: 16,
+            size: 1.0,
+            mass: 1.0,
+            structural: 1000.0,
+            shear: 1000.0,
+            bending: 0.0,
+            pinned: Pinning::Corners,
+            orientation: Orientation::Horizontal,
+            origin: [0.0; 3],
+        }
+    }
+}
+
+/// A generated cloth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cloth {
+    /// the vertices
+    pub system: System,
+    /// all springs
+    pub springs: Vec<Spring>,
+    /// two triangles per quad, counter-clockwise seen from +y (horizontal) or +z (hanging)
+    pub triangles: Vec<[usize; 3]>,
+}
+
+impl ClothSpec {
+    /// Validates and generates the cloth.
+    pub fn build(&self) -> Result<Cloth, ModelError> {
+        let n = self.resolution;
+        let setting =
+            |setting: &'static str, problem: String| ModelError::Setting { setting, problem };
+        if !(2..=MAX_RESOLUTION).contains(&n) {
+            return Err(setting(
+                "cloth.resolution",
+                format!("must be in [2, {MAX_RESOLUTION}], got {n}"),
+            ));
+        }
+        for (name, v) in [("cloth.size", self.size), ("cloth.mass", self.mass)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(setting(name, format!("must be finite and > 0, got {v}")));
+            }
+        }
+        for (name, v) in [
+            ("cloth.structural_stiffness", self.structural),
+            ("cloth.shear_stiffness", self.shear),
+            ("cloth.bending_stiffness", self.bending),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(setting(
+                    name,
+                    format!("must be finite and >= 0 N/m, got {v}"),
+                ));
+            }
+        }
+        if self.origin.iter().any(|v| !v.is_finite()) {
+            return Err(setting("cloth.origin", "must be finite".into()));
+        }
+        let index = |i: usize, j: usize| j * n + i;
+        let mut pinned = vec![false; n * n];
+        match &self.pinned {
+            Pinning::None => {}
+            Pinning::Corners => {
+                pinned[index(0, 0)] = true;
+                pinned[index(n - 1, 0)] = true;
+            }
+            Pinning::AllCorners => {
+                for (i, j) in [(0, 0), (n - 1, 0), (0, n - 1), (n - 1, n - 1)] {
+                    pinned[index(i, j)] = true;
+                }
+            }
+            Pinning::Edge => (0..n).for_each(|i| pinned[index(i, 0)] = true),
+            Pinning::Vertices(list) => {
+                for &v in list {
+                    if v >= n * n {
+                        return Err(setting(
+                            "cloth.pinned",
+                            format!(
+                                "vertex {v} does not exist (the cloth has {} vertices)",
+                                n * n
+                            ),
+                        ));
+                    }
+                    pinned[v] = true;
+                }
+            }
+        }
+        let spacing = self.size / (n - 1) as f64;
+        let vertex_mass = self.mass / (n * n) as f64;
+        let mut system = System::new();
+        let o = self.origin;
+        for j in 0..n {
+            for i in 0..n {
+                let (a, b) = (i as f64 * spacing, j as f64 * spacing);
+                let p = match self.orientation {
+                    Orientation::Horizontal => [o[0] + a, o[1], o[2] + b],
+                    Orientation::Hanging => [o[0] + a, o[1] - b, o[2]],
+                };
+                system.add_node(p, [0.0; 3], vertex_mass, pinned[index(i, j)])?;
+            }
+        }
+        let mut springs = Vec::new();
+        let mut add = |a: usize, b: usize, k: f64| {
+            if k > 0.0 {
+                let rest = (system.position(a) - system.position(b)).norm();
+                springs.push(Spring::new(a, b, k, rest));
+            }
+        };
+        for j in 0..n {
+            for i in 0..n {
+                if i + 1 < n {
+                    add(index(i, j), index(i + 1, j), self.structural);
+                }
+                if j + 1 < n {
+                    add(index(i, j), index(i, j + 1), self.structural);
+                }
+                if i + 1 < n && j + 1 < n {
+                    add(index(i, j), index(i + 1, j + 1), self.shear);
+                    add(index(i + 1, j), index(i, j + 1), self.shear);
+                }
+                if i + 2 < n {
+                    add(index(i, j), index(i + 2, j), self.bending);
+                }
+                if j + 2 < n {
+                    add(index(i, j), index(i, j + 2), self.bending);
+                }
+            }
+        }
+        let mut triangles = Vec::with_capacity(2 * (n - 1) * (n - 1));
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                let (a, b, c, d) = (
+                    index(i, j),
+                    index(i + 1, j),
+                    index(i + 1, j + 1),
+                    index(i, j + 1),
+                );
+                // (c − a) × (b − a) points along +y (horizontal) or +z (hanging)
+                triangles.push([a, c, b]);
+                triangles.push([a, d, c]);
+            }
+        }
+        Ok(Cloth {
+            system,
+            springs,
+            triangles,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn benchmark_cloth_layout() {
+        let c = ClothSpec {
+            resolution: 3,
+            ..Default::default()
+        }
+        .build()
+        .unwrap();
+        // vertex (i, j) = j N + i at (i dx, 0, j dx)
+        let p = c.system.position(5); // (2, 1)
+        assert!((p - nalgebra::Vector3::new(1.0, 0.0, 0.5)).norm() < 1e-15);
+        assert!(c.system.fixed[0] && c.system.fixed[2] && !c.system.fixed[6]);
+        assert!((c.system.masses.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+        let d = 0.5f64.hypot(0.5);
+        assert!(c.springs.iter().any(|s| (s.rest_length - d).abs() < 1e-15));
+    }
+
+    #[test]
+    fn bad_specs_are_rejected() {
+        for spec in [
+            ClothSpec {
+                resolution: 1,
+                ..Default::default()
+            },
+            ClothSpec {
+                size: 0.0,
+                ..Default::default()
+            },
+            ClothSpec {
+                mass: f64::NAN,
+                ..Default::default()
+            },
+            ClothSpec {
+                shear: -1.0,
+                ..Default::default()
+            },
+            ClothSpec {
+                pinned: Pinning::Vertices(vec![10_000]),
+                ..Default::default()
+            },
+        ] {
+            assert!(spec.build().is_err(), "{spec:?}");
+        }
+    }
+}

@@ -1,0 +1,730 @@
+//! Scene files (TOML): the schema, its validation, and the built-in scenes.
+//!
+//! Every error is one line naming the field and the problem (`nodes[3].mass: must be finite
+//! and > 0 kg, got -1`), or the line and column of a syntax error. See README.md for the
+//! schema; unknown keys are rejected, so a typo never silently falls back to a default.
+
+use crate::cloth::{ClothSpec, Orientation, Pinning};
+use crate::energy::{EnergySet, Gravity, Spring, Springs};
+use crate::error::ModelError;
+use crate::integrator::Method;
+use crate::solver::{
+    HessianMode, InitialGuess, LineSearchKind, Parallelism, SolverSettings, UnconvergedPolicy,
+};
+use crate::{Simulation, System};
+use serde::Deserialize;
+use std::fmt;
+
+/// A scene file could not be used.
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum SceneError {
+    /// Not valid UTF-8.
+    Encoding {
+        /// offset of the first bad byte
+        byte: usize,
+    },
+    /// TOML syntax or type error.
+    Syntax {
+        /// 1-based line
+        line: usize,
+        /// 1-based column
+        column: usize,
+        /// the key at that place, if known (`integrator.dt`)
+        field: Option<String>,
+        /// what is wrong
+        message: String,
+    },
+    /// A field with a bad value.
+    Field {
+        /// dotted path (`springs[2].stiffness`)
+        field: String,
+        /// what is wrong
+        problem: String,
+    },
+}
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SceneError::Encoding { byte } => {
+                write!(f, "not valid UTF-8 (first bad byte at offset {byte})")
+            }
+            SceneError::Syntax {
+                line,
+                column,
+                field,
+                message,
+            } => {
+                write!(f, "line {line}, column {column}: ")?;
+                if let Some(field) = field {
+                    write!(f, "{field}: ")?;
+                }
+                write!(f, "{message}")
+            }
+            SceneError::Field { field, problem } => write!(f, "{field}: {problem}"),
+        }
+    }
+}
+
+impl std::error::Error for SceneError {}
+
+fn field(field: impl Into<String>, problem: impl Into<String>) -> SceneError {
+    SceneError::Field {
+        field: field.into(),
+        problem: problem.into(),
+    }
+}
+
+impl From<ModelError> for SceneError {
+    fn from(e: ModelError) -> Self {
+        match e {
+            ModelError::Mass { node, mass } => field(
+                format!("nodes[{node}].mass"),
+                format!("must be finite and > 0 kg, got {mass}"),
+            ),
+            ModelError::NonFinite { node, quantity } => {
+                field(format!("nodes[{node}].{quantity}"), "must be finite")
+            }
+            ModelError::NoSuchNode {
+                element,
+                index,
+                node,
+                count,
+            } => field(
+                format!("{element}s[{index}].nodes"),
+                format!("node {node} does not exist (the scene has {count} nodes)"),
+            ),
+            ModelError::RepeatedNode {
+                element,
+                index,
+                node,
+            } => field(
+                format!("{element}s[{index}].nodes"),
+                format!("uses node {node} twice"),
+            ),
+            ModelError::Parameter {
+                element,
+                index,
+                parameter,
+                requirement,
+                value,
+            } => field(
+                format!("{element}s[{index}].{parameter}"),
+                format!("must be {requirement}, got {value}"),
+            ),
+            ModelError::Setting { setting, problem } => field(setting, problem),
+            other => field("scene", other.to_string()),
+        }
+    }
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawScene {
+    name: Option<String>,
+    description: Option<String>,
+    gravity: Option<[f64; 3]>,
+    integrator: Option<RawIntegrator>,
+    solver: Option<RawSolver>,
+    nodes: Option<Vec<RawNode>>,
+    springs: Option<Vec<RawSpring>>,
+    cloth: Option<RawCloth>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawIntegrator {
+    method: Option<String>,
+    dt: Option<f64>,
+    steps: Option<i64>,
+    beta: Option<f64>,
+    theta: Option<f64>,
+    gamma: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawSolver {
+    line_search: Option<String>,
+    tolerance: Option<f64>,
+    gradient_tolerance: Option<f64>,
+    max_iterations: Option<i64>,
+    hessian: Option<String>,
+    on_unconverged: Option<String>,
+    max_step: Option<f64>,
+    initial_guess: Option<String>,
+    threads: Option<i64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNode {
+    position: [f64; 3],
+    velocity: Option<[f64; 3]>,
+    mass: f64,
+    fixed: Option<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSpring {
+    nodes: [i64; 2],
+    stiffness: f64,
+    rest_length: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawPins {
+    Named(String),
+    List(Vec<i64>),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCloth {
+    resolution: i64,
+    size: Option<f64>,
+    mass: Option<f64>,
+    structural_stiffness: Option<f64>,
+    shear_stiffness: Option<f64>,
+    bending_stiffness: Option<f64>,
+    pinned: Option<RawPins>,
+    orientation: Option<String>,
+    origin: Option<[f64; 3]>,
+}
+
+/// A validated scene: the system, its springs, how to integrate it and how to solve each step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    /// scene name
+    pub name: String,
+    /// one-line description
+    pub description: String,
+    /// gravity g, m/s²
+    pub gravity: [f64; 3],
+    /// integration rule
+    pub method: Method,
+    /// time step h, s
+    pub dt: f64,
+    /// number of steps
+    pub steps: usize,
+    /// solver settings
+    pub solver: SolverSettings,
+    /// nodes
+    pub system: System,
+    /// springs
+    pub springs: Vec<Spring>,
+    /// triangles of a generated cloth (empty for spring networks)
+    pub triangles: Vec<[usize; 3]>,
+    /// the cloth generator, if the scene uses one
+    pub cloth: Option<ClothSpec>,
+}
+
+/// The built-in scenes: `(name, TOML source)`.
+pub const BUILTIN: [(&str, &str); 3] = [
+    ("cloth", include_str!("../scenes/cloth.toml")),
+    ("chain", include_str!("../scenes/chain.toml")),
+    ("bench-cloth", include_str!("../scenes/bench-cloth.toml")),
+];
+
+/// The TOML source of a built-in scene.
+pub fn builtin(name: &str) -> Option<&'static str> {
+    BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
+}
+
+fn finite_positive(name: &str, v: f64, unit: &str) -> Result<f64, SceneError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(field(
+            name,
+            format!("must be finite and > 0 {unit}, got {v}"),
+        ))
+    }
+}
+
+fn count(name: &str, v: i64) -> Result<usize, SceneError> {
+    if v > 0 {
+        usize::try_from(v).map_err(|_| field(name, format!("too large: {v}")))
+    } else {
+        Err(field(name, format!("must be > 0, got {v}")))
+    }
+}
+
+/// Parses a method name with its optional parameters.
+pub fn parse_method(
+    name: &str,
+    beta: Option<f64>,
+    theta: Option<f64>,
+    gamma: Option<f64>,
+    key: &str,
+) -> Result<Method, SceneError> {
+    let m = Method::from_name(name).ok_or_else(|| {
+        field(
+            key,
+            format!(
+                "unknown method `{name}` (expected one of: {})",
+                Method::NAMES.join(", ")
+            ),
+        )
+    })?;
+    Ok(m.with_parameters(beta, theta, gamma)?)
+}
+
+/// Parses a line-search name.
+pub fn parse_line_search(name: &str, key: &str) -> Result<LineSearchKind, SceneError> {
+    LineSearchKind::from_name(name).ok_or_else(|| {
+        let names: Vec<&str> = LineSearchKind::ALL.iter().map(|k| k.name()).collect();
+        field(
+            key,
+            format!(
+                "unknown line search `{name}` (expected one of: {})",
+                names.join(", ")
+            ),
+        )
+    })
+}
+
+/// 1-based (line, column) of a byte offset, and the dotted key written there.
+fn locate(text: &str, offset: usize) -> (usize, usize, Option<String>) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |p| p + 1);
+    let column = before[line_start..].chars().count() + 1;
+    let line_text = text[line_start..].lines().next().unwrap_or("");
+    let key = line_text
+        .split_once('=')
+        .map(|(k, _)| k.trim().to_string())
+        .filter(|k| !k.is_empty() && !k.starts_with('['));
+    // The table this line belongs to, with an index for arrays of tables.
+    let mut table: Option<String> = None;
+    let mut array_counts: std::collections::HashMap<String, usize> = Default::default();
+    for l in text[..line_start].lines() {
+        let t = l.trim();
+        if let Some(name) = t
+            .strip_prefix("[[")
+            .and_then(|r| r.split_once("]]"))
+            .map(|(n, _)| n.trim().to_string())
+        {
+            let c = array_counts.entry(name.clone()).or_insert(0);
+            table = Some(format!("{name}[{c}]"));
+            *c += 1;
+        } else if let Some(name) = t
+            .strip_prefix('[')
+            .and_then(|r| r.split_once(']'))
+            .map(|(n, _)| n.trim().to_string())
+        {
+            table = Some(name);
+        }
+    }
+    let field = match (table, key) {
+        (Some(t), Some(k)) => Some(format!("{t}.{k}")),
+        (None, Some(k)) => Some(k),
+        (Some(t), None) => Some(t),
+        (None, None) => None,
+    };
+    (line, column, field)
+}
+
+impl Scene {
+    /// Parses and validates a scene from bytes (checking the encoding first).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, SceneError> {
+        let text = std::str::from_utf8(bytes).map_err(|e| SceneError::Encoding {
+            byte: e.valid_up_to(),
+        })?;
+        Self::parse(text)
+    }
+
+    /// Parses and validates a scene.
+    ///
+    /// ```
+    /// use optistep::scene::Scene;
+    /// let s = Scene::parse(optistep::scene::builtin("chain").unwrap()).unwrap();
+    /// assert_eq!(s.system.node_count(), 5);
+    /// let e = Scene::parse("[integrator]\ndt = -1.0\n[[nodes]]\nposition = [0.0, 0.0, 0.0]\nmass = 1.0\n").unwrap_err();
+    /// assert_eq!(e.to_string(), "integrator.dt: must be finite and > 0 s, got -1");
+    /// ```
+    pub fn parse(text: &str) -> Result<Self, SceneError> {
+        let raw: RawScene = toml::from_str(text).map_err(|e| {
+            let (line, column, field) = e.span().map_or((1, 1, None), |s| locate(text, s.start));
+            SceneError::Syntax {
+                line,
+                column,
+                field,
+                message: e.message().trim().replace('\n', " "),
+            }
+        })?;
+        let gravity = raw.gravity.unwrap_or([0.0, -9.81, 0.0]);
+        if gravity.iter().any(|g| !g.is_finite()) {
+            return Err(field("gravity", "must be finite"));
+        }
+        let integ = raw.integrator.unwrap_or_default();
+        let method = parse_method(
+            integ.method.as_deref().unwrap_or("backward-euler"),
+            integ.beta,
+            integ.theta,
+            integ.gamma,
+            "integrator.method",
+        )?;
+        let dt = finite_positive("integrator.dt", integ.dt.unwrap_or(0.01), "s")?;
+        let steps = count("integrator.steps", integ.steps.unwrap_or(100))?;
+        let solver = Self::solver(raw.solver.unwrap_or_default())?;
+
+        let (system, springs, triangles, cloth) = match (raw.cloth, raw.nodes) {
+            (Some(_), Some(_)) => {
+                return Err(field(
+                    "cloth",
+                    "a scene has either [cloth] or [[nodes]], not both",
+                ))
+            }
+            (None, None) => {
+                return Err(field(
+                    "nodes",
+                    "the scene has no nodes (add [[nodes]] or a [cloth] table)",
+                ))
+            }
+            (Some(c), None) => {
+                if raw.springs.is_some() {
+                    return Err(field(
+                        "springs",
+                        "[[springs]] need [[nodes]]; a [cloth] makes its own springs",
+                    ));
+                }
+                let spec = Self::cloth(c)?;
+                let cloth = spec.build()?;
+                (cloth.system, cloth.springs, cloth.triangles, Some(spec))
+            }
+            (None, Some(nodes)) => {
+                let mut system = System::new();
+                for n in &nodes {
+                    system.add_node(
+                        n.position,
+                        n.velocity.unwrap_or([0.0; 3]),
+                        n.mass,
+                        n.fixed.unwrap_or(false),
+                    )?;
+                }
+                let count = system.node_count();
+                let mut springs = Vec::new();
+                for (i, s) in raw.springs.unwrap_or_default().iter().enumerate() {
+                    let mut ends = [0usize; 2];
+                    for (e, &node) in ends.iter_mut().zip(&s.nodes) {
+                        *e = usize::try_from(node)
+                            .ok()
+                            .filter(|&n| n < count)
+                            .ok_or_else(|| {
+                                field(
+                                    format!("springs[{i}].nodes"),
+                                    format!(
+                                        "node {node} does not exist (the scene has {count} nodes)"
+                                    ),
+                                )
+                            })?;
+                    }
+                    let rest = match s.rest_length {
+                        Some(r) => r,
+                        None => (system.position(ends[0]) - system.position(ends[1])).norm(),
+                    };
+                    springs.push(Spring::new(ends[0], ends[1], s.stiffness, rest));
+                }
+                // Validates nodes, distinctness, stiffness and rest length, naming the spring.
+                Springs::new(springs.clone(), count)?;
+                (system, springs, Vec::new(), None)
+            }
+        };
+        Ok(Scene {
+            name: raw.name.unwrap_or_else(|| "scene".into()),
+            description: raw.description.unwrap_or_default(),
+            gravity,
+            method,
+            dt,
+            steps,
+            solver,
+            system,
+            springs,
+            triangles,
+            cloth,
+        })
+    }
+
+    fn solver(raw: RawSolver) -> Result<SolverSettings, SceneError> {
+        let mut s = SolverSettings::default();
+        if let Some(name) = raw.line_search {
+            s.line_search = parse_line_search(&name, "solver.line_search")?;
+        }
+        if let Some(t) = raw.tolerance {
+            s.tolerance = finite_positive("solver.tolerance", t, "m/s")?;
+        }
+        if let Some(t) = raw.gradient_tolerance {
+            if !(t.is_finite() && t >= 0.0) {
+                return Err(field(
+                    "solver.gradient_tolerance",
+                    format!("must be finite and >= 0, got {t}"),
+                ));
+            }
+            s.gradient_tolerance = t;
+        }
+        if let Some(m) = raw.max_iterations {
+            s.max_iterations = count("solver.max_iterations", m)?;
+        }
+        if let Some(h) = raw.hessian {
+            s.hessian = HessianMode::from_name(&h).ok_or_else(|| {
+                field(
+                    "solver.hessian",
+                    format!("unknown Hessian mode `{h}` (expected projected or exact)"),
+                )
+            })?;
+        }
+        if let Some(p) = raw.on_unconverged {
+            s.on_unconverged = UnconvergedPolicy::from_name(&p).ok_or_else(|| {
+                field(
+                    "solver.on_unconverged",
+                    format!("unknown policy `{p}` (expected error or accept)"),
+                )
+            })?;
+        }
+        if let Some(m) = raw.max_step {
+            s.max_step = Some(finite_positive("solver.max_step", m, "m")?);
+        }
+        if let Some(g) = raw.initial_guess {
+            s.initial_guess = match g.as_str() {
+                "predictor" => InitialGuess::Predictor,
+                "predictor-with-gravity" => InitialGuess::PredictorWithGravity,
+                _ => {
+                    return Err(field(
+                        "solver.initial_guess",
+                        format!("unknown initial guess `{g}` (expected predictor or predictor-with-gravity)"),
+                    ))
+                }
+            };
+        }
+        if let Some(t) = raw.threads {
+            s.parallelism = match t {
+                1 => Parallelism::Sequential,
+                t if t >= 0 => Parallelism::Threads(t as usize),
+                t => {
+                    return Err(field(
+                        "solver.threads",
+                        format!("must be >= 0 (0 = all cores), got {t}"),
+                    ))
+                }
+            };
+        }
+        Ok(s)
+    }
+
+    fn cloth(c: RawCloth) -> Result<ClothSpec, SceneError> {
+        let d = ClothSpec::default();
+        let resolution = usize::try_from(c.resolution).map_err(|_| {
+            field(
+                "cloth.resolution",
+                format!(
+                    "must be in [2, {}], got {}",
+                    crate::cloth::MAX_RESOLUTION,
+                    c.resolution
+                ),
+            )
+        })?;
+        let pinned = match c.pinned {
+            None => d.pinned,
+            Some(RawPins::Named(n)) => match n.as_str() {
+                "none" => Pinning::None,
+                "corners" => Pinning::Corners,
+                "all-corners" => Pinning::AllCorners,
+                "edge" => Pinning::Edge,
+                _ => {
+                    return Err(field(
+                        "cloth.pinned",
+                        format!("unknown pinning `{n}` (expected none, corners, all-corners, edge or a list of vertex indices)"),
+                    ))
+                }
+            },
+            Some(RawPins::List(list)) => Pinning::Vertices(
+                list.iter()
+                    .map(|&v| usize::try_from(v).map_err(|_| field("cloth.pinned", format!("vertex {v} does not exist"))))
+                    .collect::<Result<_, _>>()?,
+            ),
+        };
+        let orientation = match c.orientation.as_deref() {
+            None | Some("horizontal") => Orientation::Horizontal,
+            Some("hanging") => Orientation::Hanging,
+            Some(o) => {
+                return Err(field(
+                    "cloth.orientation",
+                    format!("unknown orientation `{o}` (expected horizontal or hanging)"),
+                ))
+            }
+        };
+        Ok(ClothSpec {
+            resolution,
+            size: c.size.unwrap_or(d.size),
+            mass: c.mass.unwrap_or(d.mass),
+            structural: c.structural_stiffness.unwrap_or(d.structural),
+            shear: c.shear_stiffness.unwrap_or(d.shear),
+            bending: c.bending_stiffness.unwrap_or(d.bending),
+            pinned,
+            orientation,
+            origin: c.origin.unwrap_or(d.origin),
+        })
+    }
+
+    /// Regenerates a cloth scene at another resolution.
+    pub fn set_resolution(&mut self, resolution: usize) -> Result<(), SceneError> {
+        let Some(spec) = self.cloth.as_mut() else {
+            return Err(field("--resolution", "applies only to [cloth] scenes"));
+        };
+        spec.resolution = resolution;
+        let cloth = spec.build()?;
+        self.system = cloth.system;
+        self.springs = cloth.springs;
+        self.triangles = cloth.triangles;
+        Ok(())
+    }
+
+    /// The energy terms the scene uses (gravity only if non-zero, springs only if any).
+    pub fn energy(&self) -> Result<EnergySet, SceneError> {
+        let mut e = EnergySet::new();
+        if !self.springs.is_empty() {
+            e.push(Springs::new(
+                self.springs.clone(),
+                self.system.node_count(),
+            )?);
+        }
+        if self.gravity.iter().any(|g| g.abs() > 0.0) {
+            e.push(Gravity::new(self.gravity, &self.system.masses));
+        }
+        Ok(e)
+    }
+
+    /// A simulation of the scene. Fails if the method needs a solve and every node is fixed.
+    pub fn simulation(&self) -> Result<Simulation, SceneError> {
+        if !self.method.is_explicit() && self.system.free_dof_count() == 0 {
+            return Err(field(
+                "nodes",
+                format!(
+                    "every node is fixed, but {} needs a solve: free at least one node",
+                    self.method.name()
+                ),
+            ));
+        }
+        Ok(Simulation::new(
+            self.system.clone(),
+            self.energy()?,
+            self.method,
+            self.dt,
+            self.solver.clone(),
+        )?
+        .with_gravity(self.gravity))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        Scene::parse(text).unwrap_err().to_string()
+    }
+
+    const NODE: &str = "[[nodes]]\nposition = [0.0, 0.0, 0.0]\nmass = 1.0\n";
+
+    #[test]
+    fn builtins_parse() {
+        for (name, text) in BUILTIN {
+            let s = Scene::parse(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(s.name, name);
+            s.simulation().unwrap();
+        }
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        assert_eq!(
+            err(&format!("[integrator]\nmethod = \"rk4\"\n{NODE}"))
+                .split(" (")
+                .next()
+                .unwrap(),
+            "integrator.method: unknown method `rk4`"
+        );
+        assert!(err(&format!("[solver]\nline_search = \"wolfe\"\n{NODE}"))
+            .starts_with("solver.line_search: unknown line search `wolfe`"));
+        assert_eq!(
+            err(&format!("[integrator]\nsteps = 0\n{NODE}")),
+            "integrator.steps: must be > 0, got 0"
+        );
+        assert_eq!(
+            err(&format!("[integrator]\ndt = nan\n{NODE}")),
+            "integrator.dt: must be finite and > 0 s, got NaN"
+        );
+        assert_eq!(
+            err("[[nodes]]\nposition = [0.0, 0.0, 0.0]\nmass = -2.0\n"),
+            "nodes[0].mass: must be finite and > 0 kg, got -2"
+        );
+        let two = format!("{NODE}{NODE}");
+        assert_eq!(
+            err(&format!(
+                "{two}[[springs]]\nnodes = [0, 5]\nstiffness = 1.0\n"
+            )),
+            "springs[0].nodes: node 5 does not exist (the scene has 2 nodes)"
+        );
+        assert_eq!(
+            err(&format!(
+                "{two}[[springs]]\nnodes = [1, 1]\nstiffness = 1.0\n"
+            )),
+            "springs[0].nodes: uses node 1 twice"
+        );
+        assert_eq!(
+            err(&format!(
+                "{two}[[springs]]\nnodes = [0, 1]\nstiffness = nan\n"
+            )),
+            "springs[0].stiffness: must be finite and >= 0, got NaN"
+        );
+        assert_eq!(
+            err(&format!(
+                "{two}[[springs]]\nnodes = [0, 1]\nstiffness = -3.0\n"
+            )),
+            "springs[0].stiffness: must be finite and >= 0, got -3"
+        );
+    }
+
+    #[test]
+    fn syntax_errors_give_line_and_field() {
+        let e = Scene::parse(&format!("{NODE}[integrator]\ndt = \"fast\"\n")).unwrap_err();
+        match e {
+            SceneError::Syntax { line, field, .. } => {
+                assert_eq!(line, 5);
+                assert_eq!(field.as_deref(), Some("integrator.dt"));
+            }
+            other => panic!("{other:?}"),
+        }
+        let e = Scene::parse("gravity = [0.0, \n").unwrap_err();
+        assert!(matches!(e, SceneError::Syntax { .. }), "{e:?}");
+        assert!(err(&format!("{NODE}[solver]\ntolerence = 1e-3\n"))
+            .contains("unknown field `tolerence`"));
+        assert!(!err("[[nodes]]\nposition = [0.0, 0.0, 0.0]\n").contains('\n'));
+    }
+
+    #[test]
+    fn every_node_fixed_needs_no_solve_only_for_explicit_rules() {
+        let text = "[[nodes]]\nposition = [0.0, 0.0, 0.0]\nmass = 1.0\nfixed = true\n";
+        let s = Scene::parse(text).unwrap();
+        assert!(s
+            .simulation()
+            .unwrap_err()
+            .to_string()
+            .starts_with("nodes: every node is fixed"));
+        let s = Scene::parse(&format!("[integrator]\nmethod = \"forward-euler\"\n{text}")).unwrap();
+        assert!(s.simulation().is_ok());
+    }
+
+    #[test]
+    fn invalid_utf8_is_reported() {
+        assert_eq!(
+            Scene::from_bytes(b"name = \"\xff\"").unwrap_err(),
+            SceneError::Encoding { byte: 8 }
+        );
+    }
+}
