@@ -16,7 +16,9 @@
 //! - [`Simulation`]: all of it, one step at a time;
 //! - [`cloth`]: a generated spring cloth;
 //! - [`derivative_check`]: finite-difference checks for energy terms;
-//! - `scene` (feature `scene`): TOML scene files and the built-in scenes.
+//! - `scene` (feature `scene`): TOML scene files and the built-in scenes;
+//! - [`study`]: work–precision, order, line-search, tolerance and stability studies;
+//! - `plot` (feature `plot`): SVG and PNG figures for them.
 #![warn(missing_docs)]
 #![deny(clippy::float_cmp)]
 
@@ -26,10 +28,13 @@ pub mod energy;
 pub mod error;
 pub mod integrator;
 pub mod model;
+#[cfg(feature = "plot")]
+pub mod plot;
 #[cfg(feature = "scene")]
 pub mod scene;
 mod simulation;
 pub mod solver;
+pub mod study;
 
 pub use error::{ModelError, StepError};
 pub use model::System;

@@ -9,7 +9,7 @@ use crate::energy::{EnergySet, Gravity, Spring, Springs};
 use crate::error::ModelError;
 use crate::integrator::Method;
 use crate::solver::{
-    HessianMode, InitialGuess, LineSearchKind, Parallelism, SolverSettings, UnconvergedPolicy,
+    HessianStrategy, InitialGuess, LineSearchKind, Parallelism, SolverSettings, UnconvergedPolicy,
 };
 use crate::{Simulation, System};
 use serde::Deserialize;
@@ -223,9 +223,10 @@ pub struct Scene {
 }
 
 /// The built-in scenes: `(name, TOML source)`.
-pub const BUILTIN: [(&str, &str); 3] = [
+pub const BUILTIN: [(&str, &str); 4] = [
     ("cloth", include_str!("../scenes/cloth.toml")),
     ("chain", include_str!("../scenes/chain.toml")),
+    ("smooth-chain", include_str!("../scenes/smooth-chain.toml")),
     ("bench-cloth", include_str!("../scenes/bench-cloth.toml")),
 ];
 
@@ -471,10 +472,10 @@ impl Scene {
             s.max_iterations = count("solver.max_iterations", m)?;
         }
         if let Some(h) = raw.hessian {
-            s.hessian = HessianMode::from_name(&h).ok_or_else(|| {
+            s.hessian = HessianStrategy::from_name(&h).ok_or_else(|| {
                 field(
                     "solver.hessian",
-                    format!("unknown Hessian mode `{h}` (expected projected or exact)"),
+                    format!("unknown Hessian mode `{h}` (expected projected, exact or adaptive)"),
                 )
             })?;
         }
@@ -493,10 +494,11 @@ impl Scene {
             s.initial_guess = match g.as_str() {
                 "predictor" => InitialGuess::Predictor,
                 "predictor-with-gravity" => InitialGuess::PredictorWithGravity,
+                "previous" => InitialGuess::Previous,
                 _ => {
                     return Err(field(
                         "solver.initial_guess",
-                        format!("unknown initial guess `{g}` (expected predictor or predictor-with-gravity)"),
+                        format!("unknown initial guess `{g}` (expected predictor, predictor-with-gravity or previous)"),
                     ))
                 }
             };

@@ -212,6 +212,9 @@ impl Simulation {
                     weight,
                 );
                 let mut y0 = ip.predictor().to_vec();
+                if self.settings.initial_guess == InitialGuess::Previous {
+                    self.dof_map.gather(&x0, &mut y0);
+                }
                 if let (InitialGuess::PredictorWithGravity, Some(g)) =
                     (self.settings.initial_guess, self.gravity)
                 {

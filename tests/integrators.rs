@@ -305,7 +305,7 @@ fn one_iteration_without_line_search_is_linearised_backward_euler() {
         max_iterations: 1,
         line_search: LineSearchKind::None,
         on_unconverged: UnconvergedPolicy::Accept,
-        hessian: HessianMode::Exact,
+        hessian: optistep::solver::HessianStrategy::Exact,
         ..Default::default()
     };
     let mut sim = common::simulation(&sys, &springs, g, Method::BackwardEuler, h, settings);

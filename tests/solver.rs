@@ -2,8 +2,8 @@
 
 mod common;
 
-use optistep::energy::HessianMode;
 use optistep::integrator::Method;
+use optistep::solver::HessianStrategy;
 use optistep::solver::{Criterion, LineSearchKind, SolverSettings};
 
 #[test]
@@ -49,7 +49,7 @@ fn every_line_search_reaches_the_same_minimiser() {
     let tolerance = 1e-8;
     let mut results = Vec::new();
     for ls in LineSearchKind::ALL {
-        for hessian in [HessianMode::Projected, HessianMode::Exact] {
+        for hessian in HessianStrategy::ALL {
             let settings = SolverSettings {
                 line_search: ls,
                 tolerance,

@@ -43,9 +43,10 @@ const DEGENERATE_LENGTH: f64 = 1e-150;
 /// `k (1 − L/ℓ)` twice across it, negative when the spring is compressed; the projected Hessian
 /// clamps `1 − L/ℓ` at zero, which is exactly the PSD projection of the element block.
 ///
-/// A spring whose ends coincide (`ℓ < 1e-150` m) has no direction: its gradient is taken as
-/// `k d` if `L = 0` (exact) and zero otherwise (a subgradient), and its Hessian block as `k I`,
-/// so no NaN ever appears.
+/// A spring whose ends coincide (`ℓ < 1e-150` m) has no direction: its gradient is `k d` if
+/// `L = 0` (exact), and otherwise the one-sided derivative `−kL u` along a fixed unit vector `u`
+/// of the spring (an element of the Clarke subdifferential, so a collapsed start can be left);
+/// its Hessian block is `k I`. No NaN ever appears.
 ///
 /// ```
 /// use optistep::energy::{Energy, Springs, Spring};
@@ -100,6 +101,15 @@ impl Springs {
         &self.springs
     }
 
+    /// A fixed unit vector per spring, used when its ends coincide.
+    fn escape_direction(s: &Spring) -> Vector3<f64> {
+        let h = (s.a as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (s.b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+        let c = |shift: u32| ((h >> shift) & 0xffff) as f64 / 65535.0 - 0.5;
+        let v = Vector3::new(c(0), c(16), c(32)) + Vector3::new(0.3, 0.5, 0.7);
+        v / v.norm()
+    }
+
     #[inline]
     fn delta(x: &[f64], s: &Spring) -> Vector3<f64> {
         let (a, b) = (3 * s.a, 3 * s.b);
@@ -148,7 +158,10 @@ impl Energy for Springs {
             } else if s.rest_length == 0.0 {
                 d * s.stiffness
             } else {
-                Vector3::zeros()
+                // ℓ = 0 is a cone-shaped maximum of (ℓ − L)²: every unit u gives a one-sided
+                // derivative −kL u, an element of the Clarke subdifferential. A fixed u per
+                // spring lets Newton leave a collapsed start instead of stalling on symmetry.
+                Self::escape_direction(s) * (-s.stiffness * s.rest_length)
             };
             for c in 0..3 {
                 grad[3 * s.a + c] += g[c];

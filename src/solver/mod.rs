@@ -2,7 +2,8 @@
 //!
 //! Each iteration at `y_k`:
 //! 1. assemble `∇g(y_k)` and the sparse Hessian `H_k = M/(c h²) + ∇²E(y_k)` over the free DOFs
-//!    ([`assembly`]), projected per element or exact ([`HessianMode`]);
+//!    ([`assembly`]), projected per element, exact, or exact when it factorises
+//!    ([`HessianStrategy`]);
 //! 2. solve `H_k d = −∇g(y_k)` with a sparse Cholesky whose symbolic analysis is reused for as
 //!    long as the topology holds ([`linear`]); if the factorisation fails, regularise
 //!    `H_k + μ M` with `μ` growing ×10, and as a last resort use the mass-scaled gradient
@@ -27,6 +28,44 @@ mod newton;
 mod stats;
 
 pub use crate::energy::HessianMode;
+
+/// Which Hessian Newton factorises.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum HessianStrategy {
+    /// Every element projected to PSD: always positive definite, but only linearly convergent
+    /// while elements (compressed springs) are clamped.
+    Projected,
+    /// The true Hessian; when it is indefinite, `H + μM` with μ growing ×10.
+    Exact,
+    /// The true Hessian when it factorises, the projected one when it does not (default).
+    /// On the benchmark cloth (N = 32) 8.2 Newton iterations per step against 22.9 projected;
+    /// on the stability suite it survives where `exact` stalls in its μ loop.
+    #[default]
+    Adaptive,
+}
+
+impl HessianStrategy {
+    /// Every strategy.
+    pub const ALL: [HessianStrategy; 3] = [
+        HessianStrategy::Projected,
+        HessianStrategy::Exact,
+        HessianStrategy::Adaptive,
+    ];
+
+    /// Scene-file name.
+    pub fn name(self) -> &'static str {
+        match self {
+            HessianStrategy::Projected => "projected",
+            HessianStrategy::Exact => "exact",
+            HessianStrategy::Adaptive => "adaptive",
+        }
+    }
+
+    /// Parses `projected`, `exact` or `adaptive`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+}
 pub use incremental_potential::IncrementalPotential;
 pub use line_search::LineSearchKind;
 pub use linear::Parallelism;
@@ -73,6 +112,9 @@ pub enum InitialGuess {
     /// `y₀ = ŷ + c h² g` with `g` the gravity of the scene, if any (the benchmark cloth's guess
     /// `x + h v + h² g` for backward Euler).
     PredictorWithGravity,
+    /// `y₀ = xⁿ`: no motion, often better for very stiff problems, where the inertial
+    /// predictor compresses springs that the step must then undo.
+    Previous,
 }
 
 /// Solver settings. Public fields, documented with defaults and units.
@@ -93,8 +135,8 @@ pub struct SolverSettings {
     pub gradient_tolerance: f64,
     /// Newton iteration cap per step (default 100)
     pub max_iterations: usize,
-    /// Hessian treatment (default projected)
-    pub hessian: HessianMode,
+    /// Hessian strategy (default adaptive)
+    pub hessian: HessianStrategy,
     /// policy for a step that does not converge (default error)
     pub on_unconverged: UnconvergedPolicy,
     /// cap on the first trial displacement `‖α d‖∞`, m (default none)
@@ -114,7 +156,7 @@ impl Default for SolverSettings {
             tolerance: 1e-6,
             gradient_tolerance: 1e-12,
             max_iterations: 100,
-            hessian: HessianMode::Projected,
+            hessian: HessianStrategy::Adaptive,
             on_unconverged: UnconvergedPolicy::Error,
             max_step: None,
             record_history: false,

@@ -3,7 +3,10 @@
 use super::assembly::HessianPattern;
 use super::line_search::{self, Accepted};
 use super::linear::SparseCholesky;
-use super::{Criterion, IncrementalPotential, IterationRecord, SolverSettings, StepStats};
+use super::{
+    Criterion, HessianMode, HessianStrategy, IncrementalPotential, IterationRecord, SolverSettings,
+    StepStats,
+};
 use argmin::core::{
     ArgminError, Error, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV,
 };
@@ -62,10 +65,26 @@ impl NewtonCache {
         settings: &SolverSettings,
         stats: &mut StepStats,
     ) -> Result<(), String> {
+        stats.hessian_assembled = true;
+        let mode = match settings.hessian {
+            HessianStrategy::Projected => HessianMode::Projected,
+            HessianStrategy::Exact | HessianStrategy::Adaptive => HessianMode::Exact,
+        };
+        self.assemble_mode(ip, y, mode, settings, stats)
+    }
+
+    /// Assembles `H(y)` with the element Hessians of `mode`.
+    pub(crate) fn assemble_mode(
+        &mut self,
+        ip: &IncrementalPotential,
+        y: &[f64],
+        mode: HessianMode,
+        settings: &SolverSettings,
+        stats: &mut StepStats,
+    ) -> Result<(), String> {
         let map = ip.dof_map();
         let energy = ip.energy();
         let n = ip.dim();
-        stats.hessian_assembled = true;
         let fresh = ip.with_full(y, |x| {
             let usable = self.pattern.as_ref().is_some_and(|p| p.n == n);
             usable
@@ -74,7 +93,7 @@ impl NewtonCache {
                         energy,
                         x,
                         &map.full_to_free,
-                        settings.hessian,
+                        mode,
                         ip.inertia(),
                         &mut self.values,
                     )
@@ -91,7 +110,7 @@ impl NewtonCache {
                 energy,
                 x,
                 &map.full_to_free,
-                settings.hessian,
+                mode,
                 ip.inertia(),
                 &mut self.values,
             )
@@ -107,6 +126,37 @@ impl NewtonCache {
         stats.symbolic_factorizations += 1;
         self.pattern = Some(pattern);
         Ok(())
+    }
+
+    /// Factorises the assembled `H` as it is and solves `H d = −∇g`; `None` if `H` is not
+    /// positive definite or `d` does not descend.
+    pub(crate) fn try_direction(
+        &mut self,
+        grad: &DVector<f64>,
+        stats: &mut StepStats,
+    ) -> Option<DVector<f64>> {
+        let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
+            return None;
+        };
+        let t = Instant::now();
+        stats.numeric_factorizations += 1;
+        let ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
+        stats.timings.factorization += t.elapsed();
+        if !ok {
+            return None;
+        }
+        let t = Instant::now();
+        self.rhs.clear();
+        self.rhs.extend(grad.iter().map(|g| -g));
+        chol.solve_in_place(&mut self.rhs);
+        stats.timings.solve += t.elapsed();
+        let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
+        if slope < 0.0 && slope.is_finite() {
+            Some(DVector::from_column_slice(&self.rhs))
+        } else {
+            stats.non_descent_directions += 1;
+            None
+        }
     }
 
     /// Solves `H d = −∇g` with regularisation on failure, then the gradient fallback; returns a
@@ -323,7 +373,30 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             return Ok((state.param(y).cost(cost), None));
         }
         self.stats.timings.assembly += t.elapsed();
-        let d = self.cache.direction(ip, &grad, &mut self.stats);
+        let d = match self.settings.hessian {
+            HessianStrategy::Adaptive => match self.cache.try_direction(&grad, &mut self.stats) {
+                Some(d) => d,
+                None => {
+                    // Indefinite: this iteration uses the projected Hessian instead.
+                    self.stats.projections += 1;
+                    let t = Instant::now();
+                    let r = self.cache.assemble_mode(
+                        ip,
+                        y.as_slice(),
+                        HessianMode::Projected,
+                        &self.settings,
+                        &mut self.stats,
+                    );
+                    self.stats.timings.assembly += t.elapsed();
+                    if let Err(reason) = r {
+                        self.outcome = Some(Err(reason));
+                        return Ok((state.param(y).cost(cost), None));
+                    }
+                    self.cache.direction(ip, &grad, &mut self.stats)
+                }
+            },
+            _ => self.cache.direction(ip, &grad, &mut self.stats),
+        };
         self.stats.newton_iterations += 1;
 
         let dnorm = d.amax();

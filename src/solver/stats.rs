@@ -101,6 +101,8 @@ pub struct StepStats {
     pub numeric_factorizations: usize,
     /// factorisations retried with `H + μM`
     pub regularizations: usize,
+    /// iterations of the `adaptive` strategy that fell back to the projected Hessian
+    pub projections: usize,
     /// directions that fell back to the gradient
     pub gradient_fallbacks: usize,
     /// directions rejected as not descending

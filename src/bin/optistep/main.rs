@@ -3,6 +3,7 @@
 mod check;
 mod output;
 mod run;
+mod study;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -40,7 +41,7 @@ pub struct Overrides {
     /// Newton tolerance on ‖Δx‖∞/h, m/s
     #[arg(long, allow_negative_numbers = true)]
     pub tolerance: Option<f64>,
-    /// Hessian treatment (projected, exact)
+    /// Hessian strategy (projected, exact, adaptive)
     #[arg(long)]
     pub hessian: Option<String>,
     /// cloth resolution (vertices per side), for [cloth] scenes
@@ -54,6 +55,9 @@ enum Command {
     Run(run::RunArgs),
     /// List the built-in scenes.
     Scenes,
+    /// Studies: work-precision, order, line-search, tolerance, stability.
+    #[command(subcommand)]
+    Study(study::Study),
     /// Compare every energy term's gradient and Hessian with finite differences.
     CheckDerivatives {
         /// scene file or built-in scene name
@@ -113,12 +117,13 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         scene.solver.tolerance = t;
     }
     if let Some(h) = &o.hessian {
-        scene.solver.hessian = optistep::solver::HessianMode::from_name(h).ok_or_else(|| {
-            bad(
-                "--hessian",
-                format!("unknown Hessian mode `{h}` (expected projected or exact)"),
-            )
-        })?;
+        scene.solver.hessian =
+            optistep::solver::HessianStrategy::from_name(h).ok_or_else(|| {
+                bad(
+                    "--hessian",
+                    format!("unknown Hessian mode `{h}` (expected projected, exact or adaptive)"),
+                )
+            })?;
     }
     if let Some(r) = o.resolution {
         scene.set_resolution(r)?;
@@ -168,6 +173,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => run::run(args),
         Command::Scenes => scenes(),
+        Command::Study(s) => study::run(s),
         Command::CheckDerivatives { scene, overrides } => check::check(&scene, &overrides),
     };
     match result {

@@ -1,0 +1,519 @@
+//! Studies: how integrators and solver settings trade accuracy for time.
+//!
+//! All studies take a *builder* — a closure that makes a fresh [`Simulation`] for a method,
+//! step and solver settings — so they work on any scene. Runs cover a fixed time span
+//! `[0, T]`; positions are saved at `F` evenly spaced frame times, the last at `T`.
+//!
+//! - [`work_precision`]: error against wall time for methods × steps (DiffEqDevTools style:
+//!   three error metrics, the minimum time over repeats after a warm-up, failed runs kept as
+//!   NaN);
+//! - [`order`]: error against `h` over halvings, and the fitted slope next to the theoretical
+//!   order;
+//! - [`line_search`]: every line search and Hessian mode on the same steps, with per-iteration
+//!   residuals;
+//! - [`tolerance`]: distance from the fully converged solution of the *same* rule as the Newton
+//!   tolerance or iteration cap varies;
+//! - [`stability`]: a suite of stiff and extreme scenes.
+//!
+//! The reference solution ([`Reference`]) is implicit midpoint at a small step, checked by
+//! halving that step; its estimated error is reported next to it.
+
+pub mod metrics;
+pub mod stability;
+
+use crate::integrator::Method;
+use crate::solver::{
+    HessianStrategy, LineSearchKind, SolverSettings, StepStats, UnconvergedPolicy,
+};
+use crate::Simulation;
+use metrics::Errors;
+use std::path::Path;
+use std::time::Instant;
+
+/// Makes a fresh simulation of the studied scene.
+pub type Builder<'a> = dyn Fn(Method, f64, &SolverSettings) -> Result<Simulation, String> + 'a;
+
+/// Number of steps of size `dt` in `[0, t_end]` and the step stride between `frames` saved
+/// frames; fails unless `t_end/dt` is (to 1e-9) a whole multiple of `frames`.
+pub fn frame_schedule(t_end: f64, dt: f64, frames: usize) -> Result<(usize, usize), String> {
+    let steps_f = t_end / dt;
+    let steps = steps_f.round() as usize;
+    if steps == 0 || (steps_f - steps as f64).abs() > 1e-9 * steps_f.max(1.0) {
+        return Err(format!("h = {dt} s does not divide T = {t_end} s"));
+    }
+    if frames == 0 || steps % frames != 0 {
+        return Err(format!(
+            "{steps} steps of h = {dt} s cannot be split into {frames} frames"
+        ));
+    }
+    Ok((steps, steps / frames))
+}
+
+/// The largest frame count `≤ max` that every step count divides into.
+pub fn common_frames(t_end: f64, dts: &[f64], max: usize) -> usize {
+    (1..=max.max(1))
+        .rev()
+        .find(|&f| dts.iter().all(|&dt| frame_schedule(t_end, dt, f).is_ok()))
+        .unwrap_or(1)
+}
+
+/// One run over `[0, T]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Run {
+    /// positions at each frame time
+    pub frames: Vec<Vec<f64>>,
+    /// wall time of the stepping alone, s
+    pub seconds: f64,
+    /// Newton iterations in all
+    pub newton_iterations: usize,
+    /// line-search energy evaluations in all
+    pub ls_evaluations: usize,
+    /// steps completed
+    pub steps_completed: usize,
+    /// `ok`, or why the run stopped
+    pub status: String,
+    /// per-step statistics
+    pub stats: Vec<StepStats>,
+}
+
+impl Run {
+    /// Whether every step completed.
+    pub fn ok(&self) -> bool {
+        self.status == "ok"
+    }
+}
+
+/// Runs one simulation over `[0, t_end]` saving `frames` frames.
+pub fn run(
+    build: &Builder,
+    method: Method,
+    dt: f64,
+    settings: &SolverSettings,
+    t_end: f64,
+    frames: usize,
+) -> Run {
+    let mut out = Run {
+        frames: Vec::new(),
+        seconds: 0.0,
+        newton_iterations: 0,
+        ls_evaluations: 0,
+        steps_completed: 0,
+        status: "ok".into(),
+        stats: Vec::new(),
+    };
+    let (steps, every) = match frame_schedule(t_end, dt, frames) {
+        Ok(s) => s,
+        Err(e) => {
+            out.status = e;
+            return out;
+        }
+    };
+    let mut sim = match build(method, dt, settings) {
+        Ok(s) => s,
+        Err(e) => {
+            out.status = e;
+            return out;
+        }
+    };
+    let start = Instant::now();
+    let mut frames_out = Vec::with_capacity(frames);
+    for step in 1..=steps {
+        match sim.step() {
+            Ok(s) => {
+                out.newton_iterations += s.newton_iterations;
+                out.ls_evaluations += s.ls_evaluations;
+                out.stats.push(s);
+            }
+            Err(e) => {
+                out.status = e.to_string();
+                break;
+            }
+        }
+        out.steps_completed = step;
+        if step % every == 0 {
+            frames_out.push(sim.system().positions.clone());
+        }
+    }
+    out.seconds = start.elapsed().as_secs_f64();
+    out.frames = frames_out;
+    out
+}
+
+/// [`run`] after one warm-up, keeping the minimum wall time over `repeats` timed runs (one
+/// timed run when the warm-up took longer than 2 s).
+pub fn timed_run(
+    build: &Builder,
+    method: Method,
+    dt: f64,
+    settings: &SolverSettings,
+    t_end: f64,
+    frames: usize,
+    repeats: usize,
+) -> Run {
+    let warm = run(build, method, dt, settings, t_end, frames);
+    if !warm.ok() {
+        return warm;
+    }
+    let repeats = if warm.seconds > 2.0 {
+        1
+    } else {
+        repeats.max(1)
+    };
+    let mut best = warm;
+    let mut fastest = f64::INFINITY;
+    for _ in 0..repeats {
+        let r = run(build, method, dt, settings, t_end, frames);
+        fastest = fastest.min(r.seconds);
+        best = r;
+    }
+    best.seconds = fastest;
+    best
+}
+
+/// A reference solution at the frame times.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reference {
+    /// method used
+    pub method: String,
+    /// its step, s
+    pub dt: f64,
+    /// positions at each frame time
+    pub frames: Vec<Vec<f64>>,
+    /// largest node distance between the runs at `2 dt` and `dt`: an estimate of its error, m
+    pub estimated_error: f64,
+}
+
+impl Reference {
+    /// Implicit midpoint at `dt` (checked against `2 dt`) with a tight tolerance.
+    pub fn compute(
+        build: &Builder,
+        t_end: f64,
+        dt: f64,
+        frames: usize,
+        settings: &SolverSettings,
+    ) -> Result<Self, String> {
+        let tight = SolverSettings {
+            tolerance: settings.tolerance.min(1e-9),
+            ..settings.clone()
+        };
+        let method = Method::ImplicitMidpoint;
+        let fine = run(build, method, dt, &tight, t_end, frames);
+        if !fine.ok() {
+            return Err(format!("reference run failed: {}", fine.status));
+        }
+        let coarse = run(build, method, 2.0 * dt, &tight, t_end, frames);
+        let estimated_error = if coarse.ok() {
+            Errors::between(&coarse.frames, &fine.frames).linf
+        } else {
+            f64::NAN
+        };
+        Ok(Self {
+            method: method.name().into(),
+            dt,
+            frames: fine.frames,
+            estimated_error,
+        })
+    }
+
+    /// Writes the reference with a key line, so a later study can tell whether it still fits.
+    pub fn save(&self, path: &Path, key: &str) -> std::io::Result<()> {
+        use std::io::Write;
+        let tmp = path.with_extension("partial");
+        {
+            let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+            writeln!(w, "# key={key}")?;
+            writeln!(
+                w,
+                "# method={} dt={:e} estimated_error={:e}",
+                self.method, self.dt, self.estimated_error
+            )?;
+            for f in &self.frames {
+                let row: Vec<String> = f.iter().map(|v| format!("{v:e}")).collect();
+                writeln!(w, "{}", row.join(","))?;
+            }
+            w.flush()?;
+        }
+        std::fs::rename(tmp, path)
+    }
+
+    /// Loads a reference saved with the same key; `None` if absent, stale or unreadable.
+    pub fn load(path: &Path, key: &str) -> Option<Self> {
+        let text = std::fs::read_to_string(path).ok()?;
+        let mut lines = text.lines();
+        if lines.next()? != format!("# key={key}") {
+            return None;
+        }
+        let meta = lines.next()?.strip_prefix("# ")?;
+        let mut method = String::new();
+        let (mut dt, mut estimated_error) = (f64::NAN, f64::NAN);
+        for kv in meta.split_whitespace() {
+            match kv.split_once('=')? {
+                ("method", v) => method = v.into(),
+                ("dt", v) => dt = v.parse().ok()?,
+                ("estimated_error", v) => estimated_error = v.parse().ok()?,
+                _ => {}
+            }
+        }
+        let frames = lines
+            .map(|l| {
+                l.split(',')
+                    .map(|v| v.parse::<f64>().ok())
+                    .collect::<Option<Vec<f64>>>()
+            })
+            .collect::<Option<Vec<_>>>()?;
+        Some(Self {
+            method,
+            dt,
+            frames,
+            estimated_error,
+        })
+    }
+}
+
+/// One row of the work–precision table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorkPrecisionRow {
+    /// method
+    pub method: Method,
+    /// step, s
+    pub dt: f64,
+    /// Newton tolerance, m/s
+    pub tolerance: f64,
+    /// line search
+    pub line_search: LineSearchKind,
+    /// errors against the reference (NaN for failed runs)
+    pub errors: Errors,
+    /// minimum stepping wall time, s
+    pub seconds: f64,
+    /// Newton iterations of one run
+    pub newton_iterations: usize,
+    /// line-search evaluations of one run
+    pub ls_evaluations: usize,
+    /// `ok` or why it failed
+    pub status: String,
+}
+
+/// Every method × step against `reference`.
+#[allow(clippy::too_many_arguments)]
+pub fn work_precision(
+    build: &Builder,
+    methods: &[Method],
+    dts: &[f64],
+    settings: &SolverSettings,
+    t_end: f64,
+    frames: usize,
+    reference: &Reference,
+    repeats: usize,
+) -> Vec<WorkPrecisionRow> {
+    let mut rows = Vec::new();
+    for &method in methods {
+        for &dt in dts {
+            let r = timed_run(build, method, dt, settings, t_end, frames, repeats);
+            let errors = if r.ok() {
+                Errors::between(&r.frames, &reference.frames)
+            } else {
+                Errors::FAILED
+            };
+            rows.push(WorkPrecisionRow {
+                method,
+                dt,
+                tolerance: settings.tolerance,
+                line_search: settings.line_search,
+                errors,
+                seconds: if r.ok() { r.seconds } else { f64::NAN },
+                newton_iterations: r.newton_iterations,
+                ls_evaluations: r.ls_evaluations,
+                status: r.status,
+            });
+        }
+    }
+    rows
+}
+
+/// One point of an order study.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OrderRow {
+    /// method
+    pub method: Method,
+    /// step, s
+    pub dt: f64,
+    /// final-time error, m (NaN if the run failed)
+    pub error_final: f64,
+}
+
+/// Fitted against theoretical order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OrderFit {
+    /// method
+    pub method: Method,
+    /// theoretical order
+    pub theoretical: u32,
+    /// least-squares slope of log error against log h, if at least two runs succeeded
+    pub fitted: Option<f64>,
+}
+
+/// Final-time error against `h` for each method, and the fitted slopes.
+pub fn order(
+    build: &Builder,
+    methods: &[Method],
+    dts: &[f64],
+    settings: &SolverSettings,
+    t_end: f64,
+    reference: &Reference,
+) -> (Vec<OrderRow>, Vec<OrderFit>) {
+    let mut rows = Vec::new();
+    let mut fits = Vec::new();
+    for &method in methods {
+        let errors: Vec<f64> = dts
+            .iter()
+            .map(|&dt| {
+                let r = run(build, method, dt, settings, t_end, 1);
+                let e = if r.ok() {
+                    Errors::between(&r.frames, &reference.frames[reference.frames.len() - 1..])
+                        .final_time
+                } else {
+                    f64::NAN
+                };
+                rows.push(OrderRow {
+                    method,
+                    dt,
+                    error_final: e,
+                });
+                e
+            })
+            .collect();
+        fits.push(OrderFit {
+            method,
+            theoretical: method.build().order(),
+            fitted: metrics::fitted_slope(dts, &errors),
+        });
+    }
+    (rows, fits)
+}
+
+/// One line-search variant on the studied steps.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LineSearchRun {
+    /// line search
+    pub line_search: LineSearchKind,
+    /// Hessian mode
+    pub hessian: HessianStrategy,
+    /// per-step statistics, with per-iteration history
+    pub steps: Vec<StepStats>,
+    /// `ok` or why it stopped
+    pub status: String,
+}
+
+/// Every line search × Hessian mode for `steps` steps of `method` at `dt`.
+pub fn line_search(
+    build: &Builder,
+    method: Method,
+    dt: f64,
+    steps: usize,
+    settings: &SolverSettings,
+) -> Vec<LineSearchRun> {
+    let mut out = Vec::new();
+    for hessian in HessianStrategy::ALL {
+        for ls in LineSearchKind::ALL {
+            let s = SolverSettings {
+                line_search: ls,
+                hessian,
+                record_history: true,
+                ..settings.clone()
+            };
+            let r = run(build, method, dt, &s, dt * steps as f64, 1);
+            out.push(LineSearchRun {
+                line_search: ls,
+                hessian,
+                steps: r.stats,
+                status: r.status,
+            });
+        }
+    }
+    out
+}
+
+/// One point of a tolerance study.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ToleranceRow {
+    /// Newton tolerance, m/s
+    pub tolerance: f64,
+    /// iteration cap
+    pub max_iterations: usize,
+    /// final-time distance from the converged solution of the same rule, m
+    pub error_final: f64,
+    /// minimum stepping wall time, s
+    pub seconds: f64,
+    /// Newton iterations in all
+    pub newton_iterations: usize,
+    /// `ok` or why it failed
+    pub status: String,
+}
+
+/// Solver error against time for one rule: each tolerance (with the settings' cap) and each
+/// iteration cap (with a tolerance that never fires), unconverged steps accepted, against the
+/// same rule converged to `1e-11` m/s.
+#[allow(clippy::too_many_arguments)]
+pub fn tolerance(
+    build: &Builder,
+    method: Method,
+    dt: f64,
+    settings: &SolverSettings,
+    t_end: f64,
+    tolerances: &[f64],
+    caps: &[usize],
+    repeats: usize,
+) -> Result<(Vec<ToleranceRow>, f64), String> {
+    let converged = SolverSettings {
+        tolerance: 1e-11,
+        max_iterations: settings.max_iterations.max(200),
+        ..settings.clone()
+    };
+    let reference = run(build, method, dt, &converged, t_end, 1);
+    if !reference.ok() {
+        return Err(format!("the converged run failed: {}", reference.status));
+    }
+    let mut rows = Vec::new();
+    let cases = tolerances
+        .iter()
+        .map(|&t| (t, settings.max_iterations))
+        .chain(caps.iter().map(|&c| (1e-300, c)));
+    for (tol, cap) in cases {
+        let s = SolverSettings {
+            tolerance: tol,
+            gradient_tolerance: 0.0,
+            max_iterations: cap,
+            on_unconverged: UnconvergedPolicy::Accept,
+            ..settings.clone()
+        };
+        let r = timed_run(build, method, dt, &s, t_end, 1, repeats);
+        let e = if r.ok() {
+            Errors::between(&r.frames, &reference.frames).final_time
+        } else {
+            f64::NAN
+        };
+        rows.push(ToleranceRow {
+            tolerance: tol,
+            max_iterations: cap,
+            error_final: e,
+            seconds: if r.ok() { r.seconds } else { f64::NAN },
+            newton_iterations: r.newton_iterations,
+            status: r.status,
+        });
+    }
+    Ok((rows, reference.seconds))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_schedules() {
+        assert_eq!(frame_schedule(1.0, 0.01, 10), Ok((100, 10)));
+        assert!(frame_schedule(1.0, 0.03, 10).is_err());
+        assert!(frame_schedule(1.0, 0.01, 7).is_err());
+        assert_eq!(common_frames(1.0, &[0.01, 0.005, 0.0025], 10), 10);
+        assert_eq!(common_frames(0.3, &[0.1, 0.05], 10), 3);
+    }
+}
