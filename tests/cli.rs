@@ -371,3 +371,62 @@ fn a_failing_run_stops_cleanly_with_consistent_files() {
         step - 1
     );
 }
+
+#[test]
+fn study_commands_write_csv_and_plots() {
+    let d = dir("study");
+    let out = d.join("order");
+    let o = optistep(&[
+        "study",
+        "order",
+        "smooth-chain",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "order.csv",
+        "order_slopes.csv",
+        "order.svg",
+        "order.png",
+        "reference.csv",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(out.join("order.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some("method,dt,error_final"));
+    // Second run: the reference comes from the cache.
+    let o = optistep(&[
+        "study",
+        "order",
+        "smooth-chain",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("reference: cached"));
+    let out = d.join("wp");
+    let o = optistep(&[
+        "study",
+        "work-precision",
+        "smooth-chain",
+        "--methods",
+        "backward-euler,implicit-midpoint",
+        "--repeats",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("work_precision.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some("method,dt,tolerance,line_search,error_final,error_l2,error_linf,seconds,newton_iterations,ls_evaluations,status"));
+    assert_eq!(csv.lines().count(), 1 + 2 * 4);
+    assert!(out.join("work_precision.png").exists() && out.join("work_precision.svg").exists());
+    assert_clear_error(
+        &optistep(&["study", "order", "smooth-chain", "--methods", "rk4"]),
+        "--methods: unknown method `rk4`",
+    );
+    assert_clear_error(
+        &optistep(&["study", "order", "smooth-chain", "--dts", "0.03"]),
+        "does not divide",
+    );
+}

@@ -1,0 +1,113 @@
+//! Benchmarks on the benchmark cloth (`../shared/bench/README.md`): Hessian assembly, numeric
+//! factorisation, triangular solve and one full backward-Euler step, at several sizes.
+//!
+//! `cargo bench` measures N = 32, 64, 81, 128, 256 (the full step up to 128); under
+//! `cargo test` (which runs every benchmark once) only N = 16 and 32, so they never rot.
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use optistep::energy::{Energy, HessianMode};
+use optistep::model::DofMap;
+use optistep::scene::{builtin, Scene};
+use optistep::solver::assembly::HessianPattern;
+use optistep::solver::linear::{Parallelism, SparseCholesky};
+use std::hint::black_box;
+use std::time::Duration;
+
+fn full_run() -> bool {
+    std::env::args().any(|a| a == "--bench")
+}
+
+fn bench_cloth(n: usize) -> Scene {
+    let mut scene = Scene::parse(builtin("bench-cloth").expect("built-in")).expect("valid");
+    scene.set_resolution(n).expect("valid resolution");
+    scene
+}
+
+fn kernels(c: &mut Criterion) {
+    let sizes: &[usize] = if full_run() {
+        &[32, 64, 81, 128, 256]
+    } else {
+        &[16, 32]
+    };
+    for &n in sizes {
+        let scene = bench_cloth(n);
+        let energy = scene.energy().expect("valid");
+        // The state after one step: springs compressed and stretched, as in the loop.
+        let mut sim = scene.simulation().expect("valid");
+        sim.step().expect("step");
+        let x = sim.system().positions.clone();
+        let map = DofMap::new(&scene.system.fixed);
+        let dofs = map.free_len();
+        let inertia: Vec<f64> = map
+            .free_to_full
+            .iter()
+            .map(|&k| scene.system.masses[k as usize / 3] / (scene.dt * scene.dt))
+            .collect();
+        let pattern = HessianPattern::build(&energy, &x, &map.full_to_free, dofs);
+        let mut values = Vec::new();
+        let mut group = c.benchmark_group(format!("cloth{n}"));
+        group
+            .sample_size(10)
+            .measurement_time(Duration::from_secs(if full_run() { 5 } else { 1 }));
+        group.bench_function("assembly", |b| {
+            b.iter(|| {
+                let mut g = vec![0.0; x.len()];
+                energy.add_gradient(black_box(&x), &mut g);
+                pattern.assemble(
+                    &energy,
+                    &x,
+                    &map.full_to_free,
+                    HessianMode::Projected,
+                    &inertia,
+                    &mut values,
+                );
+                black_box(&values);
+            })
+        });
+        pattern.assemble(
+            &energy,
+            &x,
+            &map.full_to_free,
+            HessianMode::Projected,
+            &inertia,
+            &mut values,
+        );
+        let mut chol = SparseCholesky::analyse(
+            dofs,
+            &pattern.col_ptr,
+            &pattern.row_idx,
+            Parallelism::Sequential,
+        )
+        .expect("analysis");
+        group.bench_function("factorization", |b| {
+            b.iter(|| {
+                assert!(chol.factorize(&pattern.col_ptr, &pattern.row_idx, black_box(&values)))
+            })
+        });
+        let rhs = vec![1.0; dofs];
+        group.bench_function("solve", |b| {
+            b.iter_batched(
+                || rhs.clone(),
+                |mut r| chol.solve_in_place(&mut r),
+                BatchSize::SmallInput,
+            )
+        });
+        if n <= 128 {
+            group.bench_function("step", |b| {
+                b.iter_batched(
+                    || {
+                        let mut s = scene.simulation().expect("valid");
+                        s.step().expect("step");
+                        s
+                    },
+                    |mut s| black_box(s.step().expect("step")),
+                    BatchSize::LargeInput,
+                )
+            });
+        }
+        group.finish();
+    }
+}
+
+criterion_group!(benches, kernels);
+criterion_main!(benches);
