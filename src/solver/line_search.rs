@@ -175,7 +175,6 @@ fn robust_armijo(
     alpha_max: f64,
 ) -> Result<Accepted, String> {
     let slope = grad.dot(d);
-    let gnorm = grad.amax();
     let mut alpha = alpha_max;
     for _ in 0..MAX_HALVINGS {
         let t = trial(y, d, alpha);
@@ -190,13 +189,14 @@ fn robust_armijo(
                     alpha,
                 });
             }
-            // An energy change below what f64 can resolve: let the gradient decide. The step
-            // must reduce both the directional derivative and the gradient's largest entry.
+            // An energy change below what f64 can resolve: let the directional derivative
+            // decide. Along a quadratic g(α) = g₀ + sα + ½κα², |g'(α)| < |s| holds exactly when
+            // 0 < α < 2|s|/κ, i.e. exactly when g(α) < g₀: a decrease proven by the gradient.
             if (c - cost).abs() <= noise(cost, c) {
                 let mut g = DVector::zeros(t.len());
                 ip.gradient_into(t.as_slice(), g.as_mut_slice());
                 let slope_t = g.dot(d);
-                if slope_t.is_finite() && slope_t.abs() < slope.abs() && g.amax() <= gnorm {
+                if slope_t.is_finite() && slope_t.abs() < slope.abs() {
                     return Ok(Accepted {
                         y: t,
                         cost: c,

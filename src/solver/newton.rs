@@ -15,7 +15,13 @@ use nalgebra::DVector;
 use std::time::Instant;
 
 /// First relative regularisation `μ / max_i(H_ii/m_i)` tried after a failed factorisation.
-const MU_FIRST: f64 = 1e-4;
+/// Small: the benchmark cloth at N = 64 needs 18.6 Newton iterations per step starting from
+/// 1e-4 and 13.9 from 1e-8 (buckling makes its minima nearly singular).
+const MU_FIRST: f64 = 1e-8;
+/// Largest relative μ the `adaptive` strategy tries before projecting instead.
+/// 1e-4 left the N = 64 cloth projecting (and crawling) in buckled steps; 1e-2 gives 13.9
+/// iterations per step there, while 1e8–1e10 N/m chains still switch to projection.
+const ADAPTIVE_MU_CAP: f64 = 1e-2;
 /// Largest relative regularisation before falling back to the gradient direction.
 const MU_LAST: f64 = 1e4;
 
@@ -128,68 +134,40 @@ impl NewtonCache {
         Ok(())
     }
 
-    /// Factorises the assembled `H` as it is and solves `H d = −∇g`; `None` if `H` is not
-    /// positive definite or `d` does not descend.
-    pub(crate) fn try_direction(
+    /// Solves `(H + μM) d = −∇g` for the smallest μ on the ladder `0, μ₁, 10μ₁, …` (relative
+    /// to `max_i H_ii/m_i`, restarting from a tenth of the last μ that worked) that gives a
+    /// positive definite matrix and a descent direction; `None` once μ would exceed `mu_cap`.
+    /// The stored Hessian is left unregularised.
+    pub(crate) fn regularised_direction(
         &mut self,
+        ip: &IncrementalPotential,
         grad: &DVector<f64>,
+        mu_cap: f64,
         stats: &mut StepStats,
     ) -> Option<DVector<f64>> {
         let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
             return None;
         };
-        let t = Instant::now();
-        stats.numeric_factorizations += 1;
-        let ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
-        stats.timings.factorization += t.elapsed();
-        if !ok {
-            return None;
-        }
-        let t = Instant::now();
-        self.rhs.clear();
-        self.rhs.extend(grad.iter().map(|g| -g));
-        chol.solve_in_place(&mut self.rhs);
-        stats.timings.solve += t.elapsed();
-        let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
-        if slope < 0.0 && slope.is_finite() {
-            Some(DVector::from_column_slice(&self.rhs))
-        } else {
-            stats.non_descent_directions += 1;
-            None
-        }
-    }
-
-    /// Solves `H d = −∇g` with regularisation on failure, then the gradient fallback; returns a
-    /// descent direction.
-    pub(crate) fn direction(
-        &mut self,
-        ip: &IncrementalPotential,
-        grad: &DVector<f64>,
-        stats: &mut StepStats,
-    ) -> DVector<f64> {
-        let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
-            unreachable!("direction() is only called after assemble()");
-        };
         let inertia = ip.inertia();
-        let weight_scale = pattern
+        let scale = pattern
             .diagonal
             .iter()
             .zip(inertia)
             .map(|(&s, &w)| self.values[s as usize] / w)
             .fold(0.0f64, f64::max);
-        // μ is relative to the largest H_ii / (m_i/(c h²)); the shift is μ_rel · w_i · scale.
-        let mut mu_rel = if self.last_mu > 0.0 {
+        let mut mu = if self.last_mu > 0.0 {
             (self.last_mu / 10.0).max(MU_FIRST)
         } else {
             0.0
         };
         let mut applied = 0.0;
-        loop {
-            if (mu_rel - applied).abs() > 0.0 {
+        let mut found = None;
+        while mu <= mu_cap {
+            if (mu - applied).abs() > 0.0 {
                 for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
-                    self.values[s as usize] += (mu_rel - applied) * w * weight_scale;
+                    self.values[s as usize] += (mu - applied) * w * scale;
                 }
-                applied = mu_rel;
+                applied = mu;
                 stats.regularizations += 1;
             }
             let t = Instant::now();
@@ -204,34 +182,39 @@ impl NewtonCache {
                 stats.timings.solve += t.elapsed();
                 let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
                 if slope < 0.0 && slope.is_finite() {
-                    self.last_mu = mu_rel;
-                    // Leave the stored Hessian unregularised for export.
-                    if applied > 0.0 {
-                        for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
-                            self.values[s as usize] -= applied * w * weight_scale;
-                        }
-                    }
-                    return DVector::from_column_slice(&self.rhs);
+                    self.last_mu = mu;
+                    found = Some(DVector::from_column_slice(&self.rhs));
+                    break;
                 }
                 stats.non_descent_directions += 1;
             }
-            mu_rel = if mu_rel == 0.0 {
-                MU_FIRST
-            } else {
-                mu_rel * 10.0
-            };
-            if mu_rel > MU_LAST {
-                break;
-            }
+            mu = if mu == 0.0 { MU_FIRST } else { mu * 10.0 };
         }
         if applied > 0.0 {
             for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
-                self.values[s as usize] -= applied * w * weight_scale;
+                self.values[s as usize] -= applied * w * scale;
             }
+        }
+        found
+    }
+
+    /// [`NewtonCache::regularised_direction`] up to the largest μ, then the mass-scaled
+    /// gradient direction `−c h² M⁻¹ ∇g`: always a descent direction.
+    pub(crate) fn direction(
+        &mut self,
+        ip: &IncrementalPotential,
+        grad: &DVector<f64>,
+        stats: &mut StepStats,
+    ) -> DVector<f64> {
+        if let Some(d) = self.regularised_direction(ip, grad, MU_LAST, stats) {
+            return d;
         }
         stats.gradient_fallbacks += 1;
         self.last_mu = MU_LAST;
-        DVector::from_iterator(grad.len(), grad.iter().zip(inertia).map(|(g, w)| -g / w))
+        DVector::from_iterator(
+            grad.len(),
+            grad.iter().zip(ip.inertia()).map(|(g, w)| -g / w),
+        )
     }
 }
 
@@ -374,27 +357,33 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         }
         self.stats.timings.assembly += t.elapsed();
         let d = match self.settings.hessian {
-            HessianStrategy::Adaptive => match self.cache.try_direction(&grad, &mut self.stats) {
-                Some(d) => d,
-                None => {
-                    // Indefinite: this iteration uses the projected Hessian instead.
-                    self.stats.projections += 1;
-                    let t = Instant::now();
-                    let r = self.cache.assemble_mode(
-                        ip,
-                        y.as_slice(),
-                        HessianMode::Projected,
-                        &self.settings,
-                        &mut self.stats,
-                    );
-                    self.stats.timings.assembly += t.elapsed();
-                    if let Err(reason) = r {
-                        self.outcome = Some(Err(reason));
-                        return Ok((state.param(y).cost(cost), None));
+            HessianStrategy::Adaptive => {
+                match self
+                    .cache
+                    .regularised_direction(ip, &grad, ADAPTIVE_MU_CAP, &mut self.stats)
+                {
+                    Some(d) => d,
+                    None => {
+                        // Too indefinite for a small shift: this iteration uses the projected
+                        // Hessian instead.
+                        self.stats.projections += 1;
+                        let t = Instant::now();
+                        let r = self.cache.assemble_mode(
+                            ip,
+                            y.as_slice(),
+                            HessianMode::Projected,
+                            &self.settings,
+                            &mut self.stats,
+                        );
+                        self.stats.timings.assembly += t.elapsed();
+                        if let Err(reason) = r {
+                            self.outcome = Some(Err(reason));
+                            return Ok((state.param(y).cost(cost), None));
+                        }
+                        self.cache.direction(ip, &grad, &mut self.stats)
                     }
-                    self.cache.direction(ip, &grad, &mut self.stats)
                 }
-            },
+            }
             _ => self.cache.direction(ip, &grad, &mut self.stats),
         };
         self.stats.newton_iterations += 1;

@@ -1,5 +1,6 @@
 //! `optistep`: run scenes, check derivatives, study integrators and solvers.
 
+mod bench;
 mod check;
 mod output;
 mod run;
@@ -55,6 +56,10 @@ enum Command {
     Run(run::RunArgs),
     /// List the built-in scenes.
     Scenes,
+    /// Time the benchmark cloth at several sizes: iterations, ms per step, stage shares, memory.
+    Bench(bench::BenchArgs),
+    /// Write the Hessian of the first Newton iteration in Matrix Market format.
+    ExportHessian(bench::ExportArgs),
     /// Studies: work-precision, order, line-search, tolerance, stability.
     #[command(subcommand)]
     Study(study::Study),
@@ -174,6 +179,8 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Scenes => scenes(),
         Command::Study(s) => study::run(s),
+        Command::Bench(b) => bench::bench(b),
+        Command::ExportHessian(e) => bench::export_hessian(e),
         Command::CheckDerivatives { scene, overrides } => check::check(&scene, &overrides),
     };
     match result {

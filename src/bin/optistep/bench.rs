@@ -1,0 +1,231 @@
+//! `optistep bench` and `optistep export-hessian`: the speed measurements of the benchmark
+//! cloth, and the first Newton Hessian for outside tools.
+
+use crate::output::AtomicFile;
+use crate::Overrides;
+use anyhow::{bail, Context, Result};
+use optistep::solver::UnconvergedPolicy;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// cloth sizes N (vertices per side), comma-separated
+    #[arg(long, default_value = "32,64,81,128")]
+    sizes: String,
+    /// scene (default the built-in bench-cloth)
+    #[arg(long, default_value = "bench-cloth")]
+    scene: String,
+    /// also write the table as CSV
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    #[command(flatten)]
+    overrides: Overrides,
+}
+
+/// Peak resident memory since the last reset, MiB (Linux; NaN elsewhere).
+fn peak_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kib| kib / 1024.0)
+}
+
+fn reset_peak() {
+    // Writing 5 to clear_refs resets VmHWM (Linux ≥ 4.0); harmless where unsupported.
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+pub fn bench(args: BenchArgs) -> Result<()> {
+    let sizes: Vec<usize> = args
+        .sizes
+        .split(',')
+        .map(|v| {
+            v.trim()
+                .parse::<usize>()
+                .with_context(|| format!("--sizes: `{v}` is not a size"))
+        })
+        .collect::<Result<_>>()?;
+    if sizes.is_empty() {
+        bail!("--sizes: give at least one size");
+    }
+    let header = "N,dofs,nnz_h,nnz_l,newton_per_step,max_newton,capped_steps,factorizations_per_iteration,ms_per_step,ms_per_iteration,assembly_pct,factorization_pct,solve_pct,line_search_pct,other_pct,peak_mib,steps";
+    println!(
+        "{:>4} {:>7} {:>9} {:>10} {:>9} {:>4} {:>4} {:>9} {:>9} {:>9}  {:>5} {:>5} {:>5} {:>5} {:>5}  {:>8}",
+        "N", "DOFs", "nnz(H)", "nnz(L)", "its/step", "max", "cap", "fact/it", "ms/step", "ms/iter", "asm%", "fac%", "sol%", "ls%", "oth%", "peak MiB"
+    );
+    let mut rows = Vec::new();
+    for n in sizes {
+        let mut overrides = args.overrides.clone();
+        overrides.resolution = Some(n);
+        let scene = crate::load_scene(&args.scene, &overrides)?;
+        reset_peak();
+        let mut sim = scene.simulation().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let (mut its, mut asm, mut fac, mut sol, mut ls, mut total) =
+            (0usize, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut capped, mut most, mut facts) = (0usize, 0usize, 0usize);
+        for _ in 0..scene.steps {
+            let s = sim.step().map_err(|e| anyhow::anyhow!("N = {n}: {e}"))?;
+            its += s.newton_iterations;
+            most = most.max(s.newton_iterations);
+            facts += s.numeric_factorizations;
+            capped += usize::from(s.status != optistep::solver::StepStatus::Converged);
+            asm += s.timings.assembly.as_secs_f64();
+            fac += s.timings.factorization.as_secs_f64();
+            sol += s.timings.solve.as_secs_f64();
+            ls += s.timings.line_search.as_secs_f64();
+            total += s.timings.total.as_secs_f64();
+        }
+        let peak = peak_mib();
+        let (dofs, nnz_h, nnz_l) = sim.newton_cache().sizes().unwrap_or((0, 0, 0));
+        let steps = scene.steps as f64;
+        let pct = |v: f64| 100.0 * v / total;
+        let other = total - asm - fac - sol - ls;
+        println!(
+            "{n:>4} {dofs:>7} {nnz_h:>9} {nnz_l:>10} {:>9.2} {most:>4} {capped:>4} {:>9.2} {:>9.2} {:>9.3}  {:>5.1} {:>5.1} {:>5.1} {:>5.1} {:>5.1}  {peak:>8.1}",
+            its as f64 / steps,
+            facts as f64 / its.max(1) as f64,
+            1e3 * total / steps,
+            1e3 * total / its.max(1) as f64,
+            pct(asm),
+            pct(fac),
+            pct(sol),
+            pct(ls),
+            pct(other)
+        );
+        rows.push(format!(
+            "{n},{dofs},{nnz_h},{nnz_l},{:.3},{most},{capped},{:.3},{:.3},{:.4},{:.2},{:.2},{:.2},{:.2},{:.2},{peak:.1},{}",
+            its as f64 / steps,
+            facts as f64 / its.max(1) as f64,
+            1e3 * total / steps,
+            1e3 * total / its.max(1) as f64,
+            pct(asm),
+            pct(fac),
+            pct(sol),
+            pct(ls),
+            pct(other),
+            scene.steps
+        ));
+    }
+    if let Some(path) = &args.csv {
+        let mut f = AtomicFile::create(path)?;
+        writeln!(f.writer(), "{header}")?;
+        for r in &rows {
+            writeln!(f.writer(), "{r}")?;
+        }
+        f.commit()?;
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// scene file or built-in scene name
+    scene: String,
+    /// Matrix Market file to write
+    #[arg(long)]
+    out: PathBuf,
+    /// `symmetric` (standard: lower triangle, header `symmetric`) or `lower` (the lower
+    /// triangle under a `general` header, which `../shared/bench/cholmod_factor.py` expects:
+    /// scipy's reader mirrors a symmetric file and that script then adds the mirror again)
+    #[arg(long, default_value = "symmetric")]
+    format: String,
+    /// also time faer's numeric factorisation and solve of this matrix over this many repeats
+    /// (sequential), to set beside `cholmod_factor.py` on the same file
+    #[arg(long, default_value_t = 0)]
+    time: usize,
+    #[command(flatten)]
+    overrides: Overrides,
+}
+
+/// Writes the Hessian of the first Newton iteration of step 1 (lower triangle, symmetric).
+pub fn export_hessian(args: ExportArgs) -> Result<()> {
+    let mut scene = crate::load_scene(&args.scene, &args.overrides)?;
+    scene.solver.max_iterations = 1;
+    scene.solver.on_unconverged = UnconvergedPolicy::Accept;
+    let mut sim = scene.simulation().map_err(|e| anyhow::anyhow!("{e}"))?;
+    if sim.method().is_explicit() {
+        bail!(
+            "--method: {} is explicit: it has no Hessian",
+            sim.method().name()
+        );
+    }
+    sim.step().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let Some((col_ptr, row_idx, values)) = sim.newton_cache().hessian() else {
+        bail!("no Hessian was assembled (nothing to solve?)");
+    };
+    let symmetric = match args.format.as_str() {
+        "symmetric" => true,
+        "lower" => false,
+        f => bail!("--format: unknown format `{f}` (expected symmetric or lower)"),
+    };
+    write_mtx(&args.out, col_ptr, row_idx, values, symmetric)?;
+    println!(
+        "wrote {} ({} DOFs, {} stored entries of the lower triangle)",
+        args.out.display(),
+        col_ptr.len() - 1,
+        values.len()
+    );
+    if args.time > 0 {
+        use optistep::solver::linear::{Parallelism, SparseCholesky};
+        use std::time::Instant;
+        let n = col_ptr.len() - 1;
+        let t = Instant::now();
+        let mut chol = SparseCholesky::analyse(n, col_ptr, row_idx, Parallelism::Sequential)
+            .map_err(|e| anyhow::anyhow!(e))?;
+        let analyse = t.elapsed().as_secs_f64() * 1e3;
+        let mut times = Vec::new();
+        for _ in 0..args.time {
+            let t = Instant::now();
+            if !chol.factorize(col_ptr, row_idx, values) {
+                bail!("the exported Hessian is not positive definite");
+            }
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let mut rhs = vec![1.0; n];
+        let t = Instant::now();
+        chol.solve_in_place(&mut rhs);
+        let solve = t.elapsed().as_secs_f64() * 1e3;
+        times.sort_by(f64::total_cmp);
+        println!(
+            "faer (supernodal, AMD, sequential): analyse {analyse:.2} ms, factor {:.2}/{:.2} ms (median/min of {}), solve {solve:.2} ms, nnz(L) {}",
+            times[times.len() / 2],
+            times[0],
+            times.len(),
+            chol.factor_nnz()
+        );
+    }
+    Ok(())
+}
+
+fn write_mtx(
+    path: &Path,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    values: &[f64],
+    symmetric: bool,
+) -> Result<()> {
+    let n = col_ptr.len() - 1;
+    let mut f = AtomicFile::create(path)?;
+    let w = f.writer();
+    writeln!(
+        w,
+        "%%MatrixMarket matrix coordinate real {}",
+        if symmetric { "symmetric" } else { "general" }
+    )?;
+    writeln!(
+        w,
+        "% optistep: Hessian M/(c h^2) + d2E of the first Newton iteration, lower triangle"
+    )?;
+    writeln!(w, "{n} {n} {}", values.len())?;
+    for j in 0..n {
+        for p in col_ptr[j]..col_ptr[j + 1] {
+            writeln!(w, "{} {} {:e}", row_idx[p] + 1, j + 1, values[p])?;
+        }
+    }
+    f.commit()
+}
