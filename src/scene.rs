@@ -5,13 +5,14 @@
 //! schema; unknown keys are rejected, so a typo never silently falls back to a default.
 
 use crate::cloth::{ClothSpec, Orientation, Pinning};
-use crate::energy::{EnergySet, Gravity, Spring, Springs};
+use crate::energy::{Collider, Contact, EnergySet, Gravity, Shape, Spring, Springs};
 use crate::error::ModelError;
 use crate::integrator::Method;
 use crate::solver::{
     HessianStrategy, InitialGuess, LineSearchKind, Parallelism, SolverSettings, UnconvergedPolicy,
 };
 use crate::{Simulation, System};
+use nalgebra::Vector3;
 use serde::Deserialize;
 use std::fmt;
 
@@ -130,6 +131,26 @@ struct RawScene {
     nodes: Option<Vec<RawNode>>,
     springs: Option<Vec<RawSpring>>,
     cloth: Option<RawCloth>,
+    contact: Option<RawContact>,
+    colliders: Option<Vec<RawCollider>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawContact {
+    distance: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCollider {
+    kind: String,
+    point: Option<[f64; 3]>,
+    normal: Option<[f64; 3]>,
+    center: Option<[f64; 3]>,
+    radius: Option<f64>,
+    friction: Option<f64>,
+    velocity: Option<[f64; 3]>,
 }
 
 #[derive(Deserialize, Default)]
@@ -220,13 +241,19 @@ pub struct Scene {
     pub triangles: Vec<[usize; 3]>,
     /// the cloth generator, if the scene uses one
     pub cloth: Option<ClothSpec>,
+    /// colliders
+    pub colliders: Vec<Collider>,
+    /// barrier activation distance d̂, m
+    pub contact_distance: f64,
 }
 
 /// The built-in scenes: `(name, TOML source)`.
-pub const BUILTIN: [(&str, &str); 4] = [
+pub const BUILTIN: [(&str, &str); 6] = [
     ("cloth", include_str!("../scenes/cloth.toml")),
     ("chain", include_str!("../scenes/chain.toml")),
     ("smooth-chain", include_str!("../scenes/smooth-chain.toml")),
+    ("cloth-ground", include_str!("../scenes/cloth-ground.toml")),
+    ("cloth-sphere", include_str!("../scenes/cloth-sphere.toml")),
     ("bench-cloth", include_str!("../scenes/bench-cloth.toml")),
 ];
 
@@ -252,6 +279,36 @@ fn count(name: &str, v: i64) -> Result<usize, SceneError> {
     } else {
         Err(field(name, format!("must be > 0, got {v}")))
     }
+}
+
+/// Every free node must start strictly outside every collider.
+fn check_outside(system: &System, colliders: &[Collider], cloth: bool) -> Result<(), SceneError> {
+    if colliders.is_empty() {
+        return Ok(());
+    }
+    let free: Vec<usize> = (0..system.node_count())
+        .filter(|&i| !system.fixed[i])
+        .collect();
+    for (j, c) in colliders.iter().enumerate() {
+        let probe = Contact::new(vec![*c], free.clone(), 1.0, 1.0);
+        let inside = probe
+            .distances(&system.positions)
+            .enumerate()
+            .find(|(_, d)| d.is_nan() || *d <= 0.0);
+        if let Some((k, d)) = inside {
+            let node = free[k];
+            let what = if cloth {
+                format!("cloth vertex {node}")
+            } else {
+                format!("nodes[{node}]")
+            };
+            return Err(field(
+                format!("colliders[{j}]"),
+                format!("{what} starts inside or on the collider (signed distance {d:e} m)"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Parses a method name with its optional parameters.
@@ -436,7 +493,22 @@ impl Scene {
                 (system, springs, Vec::new(), None)
             }
         };
+        let contact_distance = finite_positive(
+            "contact.distance",
+            raw.contact.and_then(|c| c.distance).unwrap_or(1e-3),
+            "m",
+        )?;
+        let colliders = raw
+            .colliders
+            .unwrap_or_default()
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| Self::collider(i, c))
+            .collect::<Result<Vec<_>, _>>()?;
+        check_outside(&system, &colliders, cloth.is_some())?;
         Ok(Scene {
+            colliders,
+            contact_distance,
             name: raw.name.unwrap_or_else(|| "scene".into()),
             description: raw.description.unwrap_or_default(),
             gravity,
@@ -449,6 +521,64 @@ impl Scene {
             triangles,
             cloth,
         })
+    }
+
+    fn collider(i: usize, c: RawCollider) -> Result<Collider, SceneError> {
+        let key = |f: &str| format!("colliders[{i}].{f}");
+        let vector = |f: &str, v: Option<[f64; 3]>| -> Result<Vector3<f64>, SceneError> {
+            let v = v.ok_or_else(|| field(key(f), format!("required for a {}", c.kind)))?;
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(field(key(f), "must be finite"));
+            }
+            Ok(Vector3::from(v))
+        };
+        let shape = match c.kind.as_str() {
+            "plane" => {
+                let normal = vector("normal", c.normal)?;
+                let len = normal.norm();
+                if len.is_nan() || len < 1e-12 {
+                    return Err(field(key("normal"), "must be a non-zero vector"));
+                }
+                Shape::Plane {
+                    point: vector("point", c.point)?,
+                    normal: normal / len,
+                }
+            }
+            "sphere" => Shape::Sphere {
+                center: vector("center", c.center)?,
+                radius: finite_positive(
+                    &key("radius"),
+                    c.radius
+                        .ok_or_else(|| field(key("radius"), "required for a sphere"))?,
+                    "m",
+                )?,
+            },
+            k => {
+                return Err(field(
+                    key("kind"),
+                    format!("unknown collider `{k}` (expected plane or sphere)"),
+                ))
+            }
+        };
+        if let Some(mu) = c.friction {
+            if !(mu.is_finite() && mu >= 0.0) {
+                return Err(field(
+                    key("friction"),
+                    format!("must be finite and >= 0, got {mu}"),
+                ));
+            }
+            if mu > 0.0 {
+                return Err(field(
+                    key("friction"),
+                    "friction is not implemented yet; use 0 (frictionless contact)",
+                ));
+            }
+        }
+        let velocity = match c.velocity {
+            Some(v) => vector("velocity", Some(v))?,
+            None => Vector3::zeros(),
+        };
+        Ok(Collider { shape, velocity })
     }
 
     fn solver(raw: RawSolver) -> Result<SolverSettings, SceneError> {
@@ -597,6 +727,22 @@ impl Scene {
         }
         if self.gravity.iter().any(|g| g.abs() > 0.0) {
             e.push(Gravity::new(self.gravity, &self.system.masses));
+        }
+        if !self.colliders.is_empty() {
+            let free: Vec<usize> = (0..self.system.node_count())
+                .filter(|&i| !self.system.fixed[i])
+                .collect();
+            let heaviest = free
+                .iter()
+                .map(|&i| self.system.masses[i])
+                .fold(0.0, f64::max);
+            let kappa = Contact::stiffness_rule(heaviest, self.gravity, self.contact_distance);
+            e.push(Contact::new(
+                self.colliders.clone(),
+                free,
+                self.contact_distance,
+                kappa,
+            ));
         }
         Ok(e)
     }

@@ -222,6 +222,16 @@ impl Simulation {
                         y0[i] += weight * g[k as usize % 3];
                     }
                 }
+                // Barrier terms need a feasible start. If the guess would cross a collider
+                // (α < 1 from xⁿ towards it), start from xⁿ itself, as IPC does: a guess pulled
+                // back to a sliver of the gap sits where the barrier is so stiff that the
+                // Newton step, and with it the step criterion, is tiny before anything is solved.
+                let mut start = vec![0.0; y0.len()];
+                self.dof_map.gather(&x0, &mut start);
+                let towards: Vec<f64> = y0.iter().zip(&start).map(|(g, s)| g - s).collect();
+                if ip.max_step_fraction(&start, &towards) < 1.0 {
+                    y0 = start;
+                }
                 let newton = Newton::new(&mut self.cache, &self.settings, h, position_scale);
                 let result = Executor::new(&ip, newton)
                     .configure(|s| {

@@ -8,16 +8,19 @@
 //! The family:
 //! - [`Springs`]: `E = Σ k/2 (ℓ − L)²` with an analytic PSD projection;
 //! - [`Gravity`]: the linear potential `E = −Σ mᵢ g·xᵢ`;
+//! - [`Contact`]: IPC's log barrier against planes and spheres, with a CCD step filter;
 //! - [`EnergySet`]: a sum of terms, itself an energy.
 //!
 //! Users add their own terms by implementing [`Energy`]; `optistep::derivative_check` verifies
 //! a new term against finite differences.
 
+mod contact;
 mod gravity;
 mod psd;
 mod spring;
 mod triplets;
 
+pub use contact::{Collider, Contact, Shape};
 pub use gravity::Gravity;
 pub use psd::{project_psd, ProjectPsd};
 pub use spring::{Spring, Springs};

@@ -1,0 +1,293 @@
+//! Contact with static (or prescribed-motion) colliders as a barrier in the incremental
+//! potential, with the line search filtered so that no vertex ever crosses a collider.
+
+use super::{Energy, HessianMode, HessianTriplets};
+use nalgebra::{Matrix3, Vector3};
+
+/// A collider: the half-space or ball that vertices must stay out of.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shape {
+    /// The plane through `point` with unit `normal` pointing to the allowed side.
+    Plane {
+        /// a point of the plane, m
+        point: Vector3<f64>,
+        /// unit normal towards the allowed side
+        normal: Vector3<f64>,
+    },
+    /// A ball of `radius` around `center`; vertices stay outside.
+    Sphere {
+        /// centre, m
+        center: Vector3<f64>,
+        /// radius, m (> 0)
+        radius: f64,
+    },
+}
+
+/// A collider and its prescribed motion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Collider {
+    /// its shape at t = 0
+    pub shape: Shape,
+    /// constant velocity of its prescribed motion, m/s (zero for a static collider)
+    pub velocity: Vector3<f64>,
+}
+
+impl Collider {
+    /// A static collider.
+    pub fn fixed(shape: Shape) -> Self {
+        Self {
+            shape,
+            velocity: Vector3::zeros(),
+        }
+    }
+
+    /// Signed distance of `x` with the collider moved by `offset`, its gradient and Hessian.
+    fn distance(
+        &self,
+        x: &Vector3<f64>,
+        offset: &Vector3<f64>,
+    ) -> (f64, Vector3<f64>, Matrix3<f64>) {
+        match self.shape {
+            Shape::Plane { point, normal } => {
+                (normal.dot(&(x - point - offset)), normal, Matrix3::zeros())
+            }
+            Shape::Sphere { center, radius } => {
+                let r = x - center - offset;
+                let rho = r.norm();
+                if rho < 1e-300 {
+                    return (-radius, Vector3::z(), Matrix3::zeros());
+                }
+                let u = r / rho;
+                (
+                    rho - radius,
+                    u,
+                    (Matrix3::identity() - u * u.transpose()) / rho,
+                )
+            }
+        }
+    }
+
+    /// Largest `α ∈ [0, 1]` with `x + α dx` on the allowed side, or 1 if it never leaves it.
+    fn time_of_impact(&self, x: &Vector3<f64>, dx: &Vector3<f64>, offset: &Vector3<f64>) -> f64 {
+        match self.shape {
+            Shape::Plane { point, normal } => {
+                let d0 = normal.dot(&(x - point - offset));
+                let rate = normal.dot(dx);
+                if rate < 0.0 {
+                    (d0 / -rate).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                }
+            }
+            Shape::Sphere { center, radius } => {
+                // |r + α dx|² = R²: a α² + 2 b α + c = 0, c > 0 outside
+                let r = x - center - offset;
+                let (a, b, c) = (
+                    dx.norm_squared(),
+                    r.dot(dx),
+                    r.norm_squared() - radius * radius,
+                );
+                let disc = b * b - a * c;
+                if a == 0.0 || b >= 0.0 || disc < 0.0 {
+                    return 1.0;
+                }
+                // smaller root, in the cancellation-free form c / (−b + √disc)
+                (c / (-b + disc.sqrt())).clamp(0.0, 1.0)
+            }
+        }
+    }
+}
+
+/// IPC's smooth log barrier on the signed distance `d` to each collider,
+///
+/// $$ b(d) = -\kappa\,(d - \hat d)^2 \ln(d/\hat d) \quad (0 < d < \hat d), \qquad 0 \ (d \ge \hat d), $$
+///
+/// `+∞` for `d ≤ 0`. It is C² at `d̂`, convex on `(0, d̂)`, and grows without bound as `d → 0`,
+/// so the minimiser never touches a collider. [`Energy::max_step_fraction`] returns the
+/// largest fraction of a step that keeps every vertex outside every collider, times a safety
+/// factor of 0.9 (an exact time of impact for planes and spheres), so the line search never
+/// tries a penetrating point.
+///
+/// Stiffness rule: `κ = 0.1 m̄ max(|g|, 1 m/s²) / d̂` with `m̄` the largest free vertex mass,
+/// which puts a vertex resting under gravity near `d ≈ 0.1 d̂`; doubled at the start of a step
+/// whenever a vertex is closer than `1e-3 d̂` (at most 1e6 times the initial value).
+///
+/// The Hessian pattern is one diagonal block per (vertex, collider), present whether or not the
+/// pair is in contact, so the symbolic factorisation survives contact changes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Contact {
+    colliders: Vec<Collider>,
+    nodes: Vec<usize>,
+    dhat: f64,
+    kappa: f64,
+    kappa_initial: f64,
+    time: f64,
+    offsets: Vec<Vector3<f64>>,
+}
+
+impl Contact {
+    /// Contact of the given `nodes` (the free ones) with `colliders` within distance `dhat` (m).
+    pub fn new(colliders: Vec<Collider>, nodes: Vec<usize>, dhat: f64, kappa: f64) -> Self {
+        let offsets = vec![Vector3::zeros(); colliders.len()];
+        Self {
+            colliders,
+            nodes,
+            dhat,
+            kappa,
+            kappa_initial: kappa,
+            time: 0.0,
+            offsets,
+        }
+    }
+
+    /// The stiffness rule above for the heaviest free vertex and gravity `g`.
+    pub fn stiffness_rule(max_mass: f64, gravity: [f64; 3], dhat: f64) -> f64 {
+        let g = Vector3::from(gravity).norm().max(1.0);
+        0.1 * max_mass * g / dhat
+    }
+
+    /// Current barrier stiffness κ, J/m².
+    pub fn stiffness(&self) -> f64 {
+        self.kappa
+    }
+
+    /// The barrier's activation distance d̂, m.
+    pub fn activation_distance(&self) -> f64 {
+        self.dhat
+    }
+
+    /// Signed distance of each (node, collider) pair at positions `x` (full), m.
+    pub fn distances<'a>(&'a self, x: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
+        self.nodes.iter().flat_map(move |&i| {
+            let p = Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]);
+            self.colliders
+                .iter()
+                .zip(&self.offsets)
+                .map(move |(c, o)| c.distance(&p, o).0)
+        })
+    }
+
+    fn barrier(&self, d: f64) -> (f64, f64, f64) {
+        let (k, dh) = (self.kappa, self.dhat);
+        if d >= dh {
+            return (0.0, 0.0, 0.0);
+        }
+        if d <= 0.0 {
+            return (f64::INFINITY, 0.0, 0.0);
+        }
+        let (s, l) = (d - dh, (d / dh).ln());
+        let b = -k * s * s * l;
+        let db = -k * (2.0 * s * l + s * s / d);
+        let ddb = -k * (2.0 * l + 4.0 * s / d - s * s / (d * d));
+        (b, db, ddb)
+    }
+
+    fn point(x: &[f64], i: usize) -> Vector3<f64> {
+        Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2])
+    }
+}
+
+impl Energy for Contact {
+    fn name(&self) -> &str {
+        "contact"
+    }
+
+    fn energy(&self, x: &[f64]) -> f64 {
+        let mut e = 0.0;
+        for &i in &self.nodes {
+            let p = Self::point(x, i);
+            for (c, o) in self.colliders.iter().zip(&self.offsets) {
+                e += self.barrier(c.distance(&p, o).0).0;
+            }
+        }
+        e
+    }
+
+    fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
+        for &i in &self.nodes {
+            let p = Self::point(x, i);
+            for (c, o) in self.colliders.iter().zip(&self.offsets) {
+                let (d, n, _) = c.distance(&p, o);
+                let (_, db, _) = self.barrier(d);
+                for k in 0..3 {
+                    grad[3 * i + k] += db * n[k];
+                }
+            }
+        }
+    }
+
+    fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets) {
+        for &i in &self.nodes {
+            let p = Self::point(x, i);
+            let mut block = Matrix3::zeros();
+            for (c, o) in self.colliders.iter().zip(&self.offsets) {
+                let (d, n, dn) = c.distance(&p, o);
+                let (_, db, ddb) = self.barrier(d);
+                block += n * n.transpose() * ddb;
+                // b' ≤ 0 and ∇²d ⪰ 0 for a sphere: that part is negative semi-definite, so
+                // the projection drops it (b'' ≥ 0 on (0, d̂) keeps the rest PSD).
+                if mode == HessianMode::Exact {
+                    block += dn * db;
+                }
+            }
+            out.push_block(i, i, &block);
+        }
+    }
+
+    fn max_step_fraction(&self, x: &[f64], dx: &[f64]) -> f64 {
+        let mut alpha = 1.0f64;
+        for &i in &self.nodes {
+            let (p, v) = (Self::point(x, i), Self::point(dx, i));
+            for (c, o) in self.colliders.iter().zip(&self.offsets) {
+                let toi = c.time_of_impact(&p, &v, o);
+                if toi < 1.0 {
+                    alpha = alpha.min(0.9 * toi);
+                }
+            }
+        }
+        alpha
+    }
+
+    fn begin_step(&mut self, x: &[f64], _v: &[f64], h: f64) {
+        // The step ends at t + h: the colliders' prescribed positions there.
+        self.time += h;
+        for (o, c) in self.offsets.iter_mut().zip(&self.colliders) {
+            *o = c.velocity * self.time;
+        }
+        let closest = self.distances(x).fold(f64::INFINITY, f64::min);
+        if closest < 1e-3 * self.dhat && self.kappa < 1e6 * self.kappa_initial {
+            self.kappa *= 2.0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::derivative_check::check_energy;
+
+    #[test]
+    fn barrier_derivatives_and_time_of_impact() {
+        let plane = Collider::fixed(Shape::Plane {
+            point: Vector3::zeros(),
+            normal: Vector3::new(0.0, 1.0, 0.0),
+        });
+        let sphere = Collider::fixed(Shape::Sphere {
+            center: Vector3::new(0.0, -2.0, 0.0),
+            radius: 1.5,
+        });
+        let c = Contact::new(vec![plane, sphere], vec![0, 1], 0.1, 10.0);
+        // node 0 near the plane, node 1 near both
+        let x = [0.3, 0.04, -0.2, 0.0, 0.07, 0.1];
+        let r = check_energy(&c, &x);
+        assert!(r.gradient_error < 1e-6 && r.hessian_error < 1e-5, "{r:?}");
+        assert!(r.projected_min_eigenvalue >= -1e-12);
+        // Moving node 0 down by 0.1 hits the plane at α = 0.4.
+        let dx = [0.0, -0.1, 0.0, 0.0, 0.0, 0.0];
+        assert!((c.max_step_fraction(&x, &dx) - 0.9 * 0.4).abs() < 1e-12);
+        // Node 1 straight down towards the sphere top at y = −0.5: it meets the plane first.
+        let dx = [0.0, 0.0, 0.0, 0.0, -1.0, 0.0];
+        assert!((c.max_step_fraction(&x, &dx) - 0.9 * 0.07).abs() < 1e-12);
+        assert_eq!(c.energy(&[0.0, -0.01, 0.0, 0.0, 1.0, 0.0]), f64::INFINITY);
+    }
+}
