@@ -288,6 +288,6 @@ mod tests {
         // Node 1 straight down towards the sphere top at y = −0.5: it meets the plane first.
         let dx = [0.0, 0.0, 0.0, 0.0, -1.0, 0.0];
         assert!((c.max_step_fraction(&x, &dx) - 0.9 * 0.07).abs() < 1e-12);
-        assert_eq!(c.energy(&[0.0, -0.01, 0.0, 0.0, 1.0, 0.0]), f64::INFINITY);
+        assert!(c.energy(&[0.0, -0.01, 0.0, 0.0, 1.0, 0.0]).is_infinite());
     }
 }
