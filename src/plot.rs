@@ -63,7 +63,8 @@ pub struct PlotError {
 
 static FONT: Once = Once::new();
 
-fn register_font() {
+/// Registers the embedded font with plotters (once per process).
+pub fn register_font() {
     FONT.call_once(|| {
         let _ = plotters::style::register_font(
             "sans-serif",

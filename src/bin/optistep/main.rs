@@ -3,6 +3,7 @@
 mod bench;
 mod check;
 mod output;
+mod render;
 mod run;
 mod study;
 

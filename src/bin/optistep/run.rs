@@ -27,6 +27,9 @@ pub struct RunArgs {
     /// no progress bar and no summary
     #[arg(long)]
     quiet: bool,
+    /// with --out: also write an animated GIF of the frames (animation.gif)
+    #[arg(long)]
+    gif: bool,
     #[command(flatten)]
     overrides: Overrides,
 }
@@ -65,7 +68,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let lines: Vec<(usize, usize)> = scene.springs.iter().map(|s| (s.a, s.b)).collect();
     let every = args.frames_every.unwrap_or((scene.steps / 100).max(1));
-    let frame = |step: usize, sim: &optistep::Simulation| -> Result<()> {
+    let mut shots: Vec<(f64, Vec<f64>)> = Vec::new();
+    let mut frame = |step: usize, sim: &optistep::Simulation| -> Result<()> {
+        if out.is_some() {
+            shots.push((sim.time(), sim.system().positions.clone()));
+        }
         if let Some(dir) = &frames {
             let comment = format!("{} step {step} t = {} s", scene.name, sim.time());
             output::write_obj(
@@ -146,6 +153,29 @@ pub fn run(args: RunArgs) -> Result<()> {
     let drift = (e1 - e0) / e0.abs().max(e1.abs()).max(f64::MIN_POSITIVE);
     let done = sim.steps_taken();
     if let Some(dir) = &out {
+        if let Some((t, x)) = shots.last() {
+            let cam = crate::render::Camera::framing(
+                &shots.iter().map(|s| s.1.clone()).collect::<Vec<_>>(),
+            );
+            let caption = format!("{}  t = {t:.3} s", scene.name);
+            let picture = crate::render::Picture {
+                triangles: &scene.triangles,
+                lines: &lines,
+                colliders: &scene.colliders,
+            };
+            crate::render::png(&dir.join("preview.png"), &cam, x, &picture, *t, &caption)?;
+            if args.gif {
+                let delay = ((1000.0 * scene.dt * every as f64) as u32).clamp(20, 500);
+                crate::render::gif(
+                    &dir.join("animation.gif"),
+                    &cam,
+                    &shots,
+                    &picture,
+                    delay,
+                    &scene.name,
+                )?;
+            }
+        }
         let summary = serde_json::json!({
             "scene": scene.name,
             "method": sim.integrator().name(),
