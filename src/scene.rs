@@ -5,7 +5,7 @@
 //! schema; unknown keys are rejected, so a typo never silently falls back to a default.
 
 use crate::cloth::{ClothSpec, Orientation, Pinning};
-use crate::energy::{Collider, Contact, EnergySet, Gravity, Shape, Spring, Springs};
+use crate::energy::{Collider, Contact, EnergySet, Gravity, Membrane, Shape, Spring, Springs};
 use crate::error::ModelError;
 use crate::integrator::Method;
 use crate::solver::{
@@ -214,6 +214,9 @@ struct RawCloth {
     pinned: Option<RawPins>,
     orientation: Option<String>,
     origin: Option<[f64; 3]>,
+    youngs_modulus: Option<f64>,
+    poisson_ratio: Option<f64>,
+    thickness: Option<f64>,
 }
 
 /// A validated scene: the system, its springs, how to integrate it and how to solve each step.
@@ -245,15 +248,23 @@ pub struct Scene {
     pub colliders: Vec<Collider>,
     /// barrier activation distance d̂, m
     pub contact_distance: f64,
+    /// St. Venant–Kirchhoff membrane on the cloth's triangles: (Young's modulus Pa, Poisson
+    /// ratio, thickness m), rest shape the initial mesh
+    pub membrane: Option<(f64, f64, f64)>,
 }
 
 /// The built-in scenes: `(name, TOML source)`.
-pub const BUILTIN: [(&str, &str); 6] = [
+pub const BUILTIN: [(&str, &str); 8] = [
     ("cloth", include_str!("../scenes/cloth.toml")),
     ("chain", include_str!("../scenes/chain.toml")),
     ("smooth-chain", include_str!("../scenes/smooth-chain.toml")),
     ("cloth-ground", include_str!("../scenes/cloth-ground.toml")),
     ("cloth-sphere", include_str!("../scenes/cloth-sphere.toml")),
+    ("stiff-cloth", include_str!("../scenes/stiff-cloth.toml")),
+    (
+        "stiff-cloth-springs",
+        include_str!("../scenes/stiff-cloth-springs.toml"),
+    ),
     ("bench-cloth", include_str!("../scenes/bench-cloth.toml")),
 ];
 
@@ -431,6 +442,7 @@ impl Scene {
         let steps = count("integrator.steps", integ.steps.unwrap_or(100))?;
         let solver = Self::solver(raw.solver.unwrap_or_default())?;
 
+        let mut membrane = None;
         let (system, springs, triangles, cloth) = match (raw.cloth, raw.nodes) {
             (Some(_), Some(_)) => {
                 return Err(field(
@@ -450,6 +462,27 @@ impl Scene {
                         "springs",
                         "[[springs]] need [[nodes]]; a [cloth] makes its own springs",
                     ));
+                }
+                if let Some(y) = c.youngs_modulus.filter(|y| *y != 0.0) {
+                    let params = (
+                        y,
+                        c.poisson_ratio.unwrap_or(0.3),
+                        c.thickness.unwrap_or(1e-3),
+                    );
+                    // Validate now, naming the fields.
+                    Membrane::new(&[], &[], params.0, params.1, params.2).map_err(|e| match e {
+                        ModelError::Parameter {
+                            parameter,
+                            requirement,
+                            value,
+                            ..
+                        } => field(
+                            format!("cloth.{parameter}"),
+                            format!("must be {requirement}, got {value}"),
+                        ),
+                        other => other.into(),
+                    })?;
+                    membrane = Some(params);
                 }
                 let spec = Self::cloth(c)?;
                 let cloth = spec.build()?;
@@ -507,6 +540,7 @@ impl Scene {
             .collect::<Result<Vec<_>, _>>()?;
         check_outside(&system, &colliders, cloth.is_some())?;
         Ok(Scene {
+            membrane,
             colliders,
             contact_distance,
             name: raw.name.unwrap_or_else(|| "scene".into()),
@@ -723,6 +757,15 @@ impl Scene {
             e.push(Springs::new(
                 self.springs.clone(),
                 self.system.node_count(),
+            )?);
+        }
+        if let Some((y, nu, t)) = self.membrane {
+            e.push(Membrane::new(
+                &self.triangles,
+                &self.system.positions,
+                y,
+                nu,
+                t,
             )?);
         }
         if self.gravity.iter().any(|g| g.abs() > 0.0) {

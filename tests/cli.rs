@@ -435,7 +435,18 @@ fn study_commands_write_csv_and_plots() {
 fn out_dir_gets_a_preview_and_optionally_a_gif() {
     let d = dir("preview");
     let out = d.join("ground");
-    let o = optistep(&["run", "cloth-ground", "--resolution", "8", "--steps", "30", "--gif", "--out", out.to_str().unwrap(), "--quiet"]);
+    let o = optistep(&[
+        "run",
+        "cloth-ground",
+        "--resolution",
+        "8",
+        "--steps",
+        "30",
+        "--gif",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let png = std::fs::read(out.join("preview.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
@@ -443,7 +454,15 @@ fn out_dir_gets_a_preview_and_optionally_a_gif() {
     assert_eq!(&gif[..6], b"GIF89a");
     // A spring network gets a preview too (lines and dots).
     let out = d.join("chain");
-    let o = optistep(&["run", "chain", "--steps", "5", "--out", out.to_str().unwrap(), "--quiet"]);
+    let o = optistep(&[
+        "run",
+        "chain",
+        "--steps",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(out.join("preview.png").exists());
 }

@@ -5,7 +5,9 @@ mod common;
 use approx::assert_relative_eq;
 use nalgebra::DMatrix;
 use optistep::derivative_check::check_energy;
-use optistep::energy::{Energy, EnergySet, Gravity, HessianMode, HessianTriplets, Spring, Springs};
+use optistep::energy::{
+    Energy, EnergySet, Gravity, HessianMode, HessianTriplets, Membrane, Spring, Springs,
+};
 use optistep::model::DofMap;
 use optistep::solver::IncrementalPotential;
 use rand::rngs::StdRng;
@@ -84,7 +86,40 @@ macro_rules! derivative_tests {
     )*};
 }
 
+/// A 3×3-vertex patch (8 triangles) at a random rest shape, deformed randomly: stretched,
+/// compressed, sheared and partly inverted.
+fn random_membrane(seed: u64) -> (Membrane, Vec<f64>) {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let rest: Vec<f64> = (0..9)
+        .flat_map(|v| [0.5 * (v % 3) as f64, 0.5 * (v / 3) as f64, 0.0])
+        .map(|c| c + 0.05 * rng.random_range(-1.0..1.0))
+        .collect();
+    let mut tris = Vec::new();
+    for j in 0..2 {
+        for i in 0..2 {
+            let (a, b, c, d) = (
+                3 * j + i,
+                3 * j + i + 1,
+                3 * (j + 1) + i + 1,
+                3 * (j + 1) + i,
+            );
+            tris.push([a, b, c]);
+            tris.push([a, c, d]);
+        }
+    }
+    let m = Membrane::new(&tris, &rest, 1e4, 0.3, 1e-3).unwrap();
+    let x = rest
+        .iter()
+        .map(|c| 1.1 * c + 0.2 * rng.random_range(-1.0..1.0))
+        .collect();
+    (m, x)
+}
+
 derivative_tests! {
+    membrane_on_random_deformations: |seed| {
+        let (m, x) = random_membrane(300 + seed);
+        (Box::new(m) as Box<dyn Energy>, x)
+    };
     springs_on_random_compressed_and_collapsed_states: |seed| {
         let (s, x) = random_springs(7, seed);
         (Box::new(s) as Box<dyn Energy>, x)
@@ -176,4 +211,35 @@ fn incremental_potential_matches_finite_differences() {
             }
         }
     }
+}
+
+#[test]
+fn membrane_vanishes_at_rest_and_is_invariant_under_rigid_motions() {
+    let (m, x) = random_membrane(7);
+    // The rest shape: rebuild it from the same seed's rest positions.
+    let mut rng = StdRng::seed_from_u64(7);
+    let rest: Vec<f64> = (0..9)
+        .flat_map(|v| [0.5 * (v % 3) as f64, 0.5 * (v / 3) as f64, 0.0])
+        .map(|c| c + 0.05 * rng.random_range(-1.0..1.0))
+        .collect();
+    assert!(m.energy(&rest).abs() < 1e-15);
+    let mut g = vec![0.0; 27];
+    m.add_gradient(&rest, &mut g);
+    assert!(g.iter().all(|v| v.abs() < 1e-12), "{g:?}");
+    // Rotate (about an oblique axis) and translate a stretched state: same energy.
+    let rot = nalgebra::Rotation3::from_axis_angle(
+        &nalgebra::Unit::new_normalize(nalgebra::Vector3::new(1.0, 2.0, -0.5)),
+        0.7,
+    );
+    let moved: Vec<f64> = x
+        .chunks(3)
+        .flat_map(|p| {
+            let q = rot * nalgebra::Vector3::new(p[0], p[1], p[2])
+                + nalgebra::Vector3::new(0.3, -1.0, 2.0);
+            [q.x, q.y, q.z]
+        })
+        .collect();
+    let (e0, e1) = (m.energy(&x), m.energy(&moved));
+    assert!(e0 > 1e-3);
+    assert_relative_eq!(e0, e1, max_relative = 1e-12);
 }

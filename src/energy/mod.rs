@@ -8,6 +8,7 @@
 //! The family:
 //! - [`Springs`]: `E = Σ k/2 (ℓ − L)²` with an analytic PSD projection;
 //! - [`Gravity`]: the linear potential `E = −Σ mᵢ g·xᵢ`;
+//! - [`Membrane`]: St. Venant–Kirchhoff triangles (plane stress);
 //! - [`Contact`]: IPC's log barrier against planes and spheres, with a CCD step filter;
 //! - [`EnergySet`]: a sum of terms, itself an energy.
 //!
@@ -16,12 +17,14 @@
 
 mod contact;
 mod gravity;
+mod membrane;
 mod psd;
 mod spring;
 mod triplets;
 
 pub use contact::{Collider, Contact, Shape};
 pub use gravity::Gravity;
+pub use membrane::Membrane;
 pub use psd::{project_psd, ProjectPsd};
 pub use spring::{Spring, Springs};
 pub use triplets::HessianTriplets;

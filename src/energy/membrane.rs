@@ -1,0 +1,217 @@
+//! St. Venant–Kirchhoff membrane on triangles.
+
+use super::{Energy, HessianMode, HessianTriplets, ProjectPsd};
+use crate::error::ModelError;
+use nalgebra::{Matrix2, Matrix3, SMatrix, Vector3};
+
+type Matrix3x2 = SMatrix<f64, 3, 2>;
+type Matrix6 = SMatrix<f64, 6, 6>;
+type Matrix9 = SMatrix<f64, 9, 9>;
+type Matrix6x9 = SMatrix<f64, 6, 9>;
+
+/// One triangle: its vertices, the inverse of its rest edge matrix and its rest area.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Element {
+    nodes: [usize; 3],
+    dm_inv: Matrix2<f64>,
+    area: f64,
+}
+
+/// A St. Venant–Kirchhoff membrane (plane stress) over triangles,
+///
+/// $$ E = \sum_t A_t\, h \left( \mu \operatorname{tr}(G^2) + \tfrac{\lambda}{2} \operatorname{tr}(G)^2 \right),
+///    \quad G = \tfrac12 (F^\top F - I), \quad F = D_s D_m^{-1}, $$
+///
+/// with `D_s = [x_b − x_a, x_c − x_a]` (3×2), `D_m` the same edges of the rest triangle in its
+/// own plane (2×2), rest area `A_t`, thickness `h`, `μ = Y/(2(1+ν))` and the plane-stress
+/// `λ = Yν/(1−ν²)`. The gradient is `A h P D_mᵀ⁻¹` with `P = F (2μG + λ tr G I)`; the Hessian
+/// is `A h Bᵀ (∂P/∂F) B` with `B = ∂F/∂x` constant, projected per element by eigen-clamping
+/// the 9×9 block. Zero, with zero gradient, at the rest shape and under rigid motions of it.
+///
+/// ```
+/// use optistep::energy::{Energy, Membrane};
+/// let rest = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+/// let m = Membrane::new(&[[0, 1, 2]], &rest, 1e4, 0.3, 1e-3).unwrap();
+/// assert!(m.energy(&rest).abs() < 1e-12);
+/// let stretched = [0.0, 0.0, 0.0, 1.1, 0.0, 0.0, 0.0, 1.0, 0.0];
+/// assert!(m.energy(&stretched) > 0.0);
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct Membrane {
+    elements: Vec<Element>,
+    mu: f64,
+    lambda: f64,
+    thickness: f64,
+}
+
+impl Membrane {
+    /// A membrane on `triangles` with rest shape `rest` (full positions), Young's modulus `Y`
+    /// (Pa), Poisson ratio `ν ∈ [0, ½)` and thickness `h` (m).
+    pub fn new(
+        triangles: &[[usize; 3]],
+        rest: &[f64],
+        youngs_modulus: f64,
+        poisson: f64,
+        thickness: f64,
+    ) -> Result<Self, ModelError> {
+        let bad = |parameter: &'static str, requirement: &'static str, value: f64| {
+            ModelError::Parameter {
+                element: "membrane",
+                index: 0,
+                parameter,
+                requirement,
+                value,
+            }
+        };
+        if !(youngs_modulus.is_finite() && youngs_modulus >= 0.0) {
+            return Err(bad("youngs_modulus", "finite and >= 0 Pa", youngs_modulus));
+        }
+        if !(poisson.is_finite() && (0.0..0.5).contains(&poisson)) {
+            return Err(bad("poisson_ratio", "in [0, 0.5)", poisson));
+        }
+        if !(thickness.is_finite() && thickness > 0.0) {
+            return Err(bad("thickness", "finite and > 0 m", thickness));
+        }
+        let n = rest.len() / 3;
+        let p = |i: usize| Vector3::new(rest[3 * i], rest[3 * i + 1], rest[3 * i + 2]);
+        let mut elements = Vec::with_capacity(triangles.len());
+        for (index, t) in triangles.iter().enumerate() {
+            if let Some(&node) = t.iter().find(|&&v| v >= n) {
+                return Err(ModelError::NoSuchNode {
+                    element: "triangle",
+                    index,
+                    node,
+                    count: n,
+                });
+            }
+            let (e1, e2) = (p(t[1]) - p(t[0]), p(t[2]) - p(t[0]));
+            let u = e1.normalize();
+            let normal = e1.cross(&e2);
+            let area = 0.5 * normal.norm();
+            if area.is_nan() || area <= 1e-300 {
+                return Err(ModelError::Parameter {
+                    element: "triangle",
+                    index,
+                    parameter: "area",
+                    requirement: "> 0 (a degenerate rest triangle)",
+                    value: area,
+                });
+            }
+            let v = normal.cross(&e1).normalize();
+            let dm = Matrix2::new(e1.dot(&u), e2.dot(&u), e1.dot(&v), e2.dot(&v));
+            let dm_inv = dm.try_inverse().ok_or(ModelError::Parameter {
+                element: "triangle",
+                index,
+                parameter: "area",
+                requirement: "> 0 (a degenerate rest triangle)",
+                value: area,
+            })?;
+            elements.push(Element {
+                nodes: *t,
+                dm_inv,
+                area,
+            });
+        }
+        let mu = youngs_modulus / (2.0 * (1.0 + poisson));
+        let lambda = youngs_modulus * poisson / (1.0 - poisson * poisson);
+        Ok(Self {
+            elements,
+            mu,
+            lambda,
+            thickness,
+        })
+    }
+
+    fn deformation(&self, e: &Element, x: &[f64]) -> Matrix3x2 {
+        let p = |i: usize| Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]);
+        let [a, b, c] = e.nodes;
+        let ds = Matrix3x2::from_columns(&[p(b) - p(a), p(c) - p(a)]);
+        ds * e.dm_inv
+    }
+
+    fn stress(&self, f: &Matrix3x2) -> (Matrix2<f64>, Matrix2<f64>) {
+        let g = (f.transpose() * f - Matrix2::identity()) * 0.5;
+        let s = g * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * g.trace());
+        (g, s)
+    }
+
+    /// ∂F/∂x: 6 × 9, F vectorised by columns (entry (i, j) ↦ 3j + i).
+    fn dfdx(e: &Element) -> Matrix6x9 {
+        let mut b = Matrix6x9::zeros();
+        for j in 0..2 {
+            let (wb, wc) = (e.dm_inv[(0, j)], e.dm_inv[(1, j)]);
+            for i in 0..3 {
+                b[(3 * j + i, i)] = -(wb + wc);
+                b[(3 * j + i, 3 + i)] = wb;
+                b[(3 * j + i, 6 + i)] = wc;
+            }
+        }
+        b
+    }
+}
+
+impl Energy for Membrane {
+    fn name(&self) -> &str {
+        "membrane"
+    }
+
+    fn energy(&self, x: &[f64]) -> f64 {
+        self.elements
+            .iter()
+            .map(|e| {
+                let (g, _) = self.stress(&self.deformation(e, x));
+                e.area
+                    * self.thickness
+                    * (self.mu * (g * g).trace() + 0.5 * self.lambda * g.trace().powi(2))
+            })
+            .sum()
+    }
+
+    fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
+        for e in &self.elements {
+            let f = self.deformation(e, x);
+            let (_, s) = self.stress(&f);
+            let gbc = (f * s) * e.dm_inv.transpose() * (e.area * self.thickness);
+            let [a, b, c] = e.nodes;
+            for i in 0..3 {
+                grad[3 * b + i] += gbc[(i, 0)];
+                grad[3 * c + i] += gbc[(i, 1)];
+                grad[3 * a + i] -= gbc[(i, 0)] + gbc[(i, 1)];
+            }
+        }
+    }
+
+    fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets) {
+        for e in &self.elements {
+            let f = self.deformation(e, x);
+            let (_, s) = self.stress(&f);
+            // ∂P/∂F applied to each basis direction δF: δP = δF S + F δS,
+            // δS = 2μ δG + λ tr(δG) I, δG = ½(δFᵀF + FᵀδF).
+            let mut kf = Matrix6::zeros();
+            for col in 0..6 {
+                let mut df = Matrix3x2::zeros();
+                df[(col % 3, col / 3)] = 1.0;
+                let dg = (df.transpose() * f + f.transpose() * df) * 0.5;
+                let ds = dg * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * dg.trace());
+                let dp = df * s + f * ds;
+                for j in 0..2 {
+                    for i in 0..3 {
+                        kf[(3 * j + i, col)] = dp[(i, j)];
+                    }
+                }
+            }
+            let b = Self::dfdx(e);
+            let mut h: Matrix9 = b.transpose() * kf * b * (e.area * self.thickness);
+            if mode == HessianMode::Projected {
+                h = (h + h.transpose()) * 0.5;
+                h.project_psd();
+            }
+            for (p, &np) in e.nodes.iter().enumerate() {
+                for (q, &nq) in e.nodes.iter().enumerate() {
+                    let block: Matrix3<f64> = h.fixed_view::<3, 3>(3 * p, 3 * q).into_owned();
+                    out.push_block(np, nq, &block);
+                }
+            }
+        }
+    }
+}
