@@ -5,7 +5,9 @@
 //! schema; unknown keys are rejected, so a typo never silently falls back to a default.
 
 use crate::cloth::{ClothSpec, Orientation, Pinning};
-use crate::energy::{Collider, Contact, EnergySet, Gravity, Membrane, Shape, Spring, Springs};
+use crate::energy::{
+    Collider, Contact, Damping, EnergySet, Gravity, Membrane, Shape, Spring, Springs,
+};
 use crate::error::ModelError;
 use crate::integrator::Method;
 use crate::solver::{
@@ -133,6 +135,14 @@ struct RawScene {
     cloth: Option<RawCloth>,
     contact: Option<RawContact>,
     colliders: Option<Vec<RawCollider>>,
+    damping: Option<RawDamping>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawDamping {
+    mass: Option<f64>,
+    stiffness: Option<f64>,
 }
 
 #[derive(Deserialize, Default)]
@@ -251,6 +261,8 @@ pub struct Scene {
     /// St. Venant–Kirchhoff membrane on the cloth's triangles: (Young's modulus Pa, Poisson
     /// ratio, thickness m), rest shape the initial mesh
     pub membrane: Option<(f64, f64, f64)>,
+    /// (mass-proportional α 1/s, stiffness-proportional β s) damping
+    pub damping: (f64, f64),
 }
 
 /// The built-in scenes: `(name, TOML source)`.
@@ -539,7 +551,21 @@ impl Scene {
             .map(|(i, c)| Self::collider(i, c))
             .collect::<Result<Vec<_>, _>>()?;
         check_outside(&system, &colliders, cloth.is_some())?;
+        let raw_damping = raw.damping.unwrap_or_default();
+        let mut damping = (0.0, 0.0);
+        for (name, v, slot) in [
+            ("damping.mass", raw_damping.mass, &mut damping.0),
+            ("damping.stiffness", raw_damping.stiffness, &mut damping.1),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(field(name, format!("must be finite and >= 0, got {v}")));
+                }
+                *slot = v;
+            }
+        }
         Ok(Scene {
+            damping,
             membrane,
             colliders,
             contact_distance,
@@ -758,6 +784,16 @@ impl Scene {
                 self.springs.clone(),
                 self.system.node_count(),
             )?);
+        }
+        if self.damping.0 > 0.0 || self.damping.1 > 0.0 {
+            e.push(Damping::new(
+                self.damping.0,
+                self.damping.1,
+                &self.system.masses,
+                &self.springs,
+                &self.system.positions,
+                self.dt,
+            ));
         }
         if let Some((y, nu, t)) = self.membrane {
             e.push(Membrane::new(

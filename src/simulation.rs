@@ -155,9 +155,9 @@ impl Simulation {
         &self.cache
     }
 
-    /// Potential energy `E(x)`, J.
+    /// Potential energy `E(x)` without dissipation potentials, J.
     pub fn potential_energy(&self) -> f64 {
-        self.energy.energy(&self.system.positions)
+        self.energy.potential(&self.system.positions)
     }
 
     /// Kinetic plus potential energy, J.

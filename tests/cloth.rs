@@ -53,3 +53,46 @@ fn membrane_fields_are_validated() {
         "cloth.youngs_modulus: must be finite and >= 0 Pa, got NaN"
     );
 }
+
+#[test]
+fn damping_is_a_dissipation_potential_with_checked_derivatives() {
+    use optistep::derivative_check::check_energy;
+    use optistep::energy::{Damping, Energy, Spring};
+    let start = [0.0, 0.0, 0.0, 1.0, 0.2, -0.1, 0.5, 1.0, 0.3];
+    let springs = [Spring::new(0, 1, 100.0, 1.0), Spring::new(1, 2, 50.0, 0.8)];
+    let d = Damping::new(0.5, 0.02, &[1.0, 2.0, 0.5], &springs, &start, 0.01);
+    let x: Vec<f64> = start
+        .iter()
+        .enumerate()
+        .map(|(k, v)| v + 0.01 * ((k * 7 % 5) as f64 - 2.0))
+        .collect();
+    let r = check_energy(&d, &x);
+    assert!(
+        r.gradient_error < 1e-6 && r.hessian_error < 1e-6 && r.projected_min_eigenvalue >= -1e-12,
+        "{r:?}"
+    );
+    assert!(d.energy(&start).abs() < 1e-15 && d.is_dissipative());
+
+    // The default cloth with damping loses more energy than without, and the reported energy
+    // excludes the dissipation potential.
+    let text = builtin("cloth").unwrap();
+    let run = |extra: &str| {
+        let mut s = Scene::parse(&format!("{text}\n{extra}")).unwrap();
+        s.set_resolution(8).unwrap();
+        let mut sim = s.simulation().unwrap();
+        for _ in 0..30 {
+            sim.step().unwrap();
+        }
+        (sim.total_energy(), sim.system().kinetic_energy())
+    };
+    let (_, ke_free) = run("");
+    let (_, ke_damped) = run("[damping]\nmass = 2.0\nstiffness = 0.01\n");
+    assert!(
+        ke_damped < 0.8 * ke_free,
+        "kinetic energy {ke_damped} vs {ke_free}"
+    );
+    assert!(Scene::parse(&format!("{text}\n[damping]\nmass = -1.0\n"))
+        .unwrap_err()
+        .to_string()
+        .starts_with("damping.mass: must be finite and >= 0"));
+}

@@ -9,6 +9,7 @@
 //! - [`Springs`]: `E = Σ k/2 (ℓ − L)²` with an analytic PSD projection;
 //! - [`Gravity`]: the linear potential `E = −Σ mᵢ g·xᵢ`;
 //! - [`Membrane`]: St. Venant–Kirchhoff triangles (plane stress);
+//! - [`Damping`]: mass- and stiffness-proportional damping as a dissipation potential;
 //! - [`Contact`]: IPC's log barrier against planes and spheres, with a CCD step filter;
 //! - [`EnergySet`]: a sum of terms, itself an energy.
 //!
@@ -16,6 +17,7 @@
 //! a new term against finite differences.
 
 mod contact;
+mod damping;
 mod gravity;
 mod membrane;
 mod psd;
@@ -23,6 +25,7 @@ mod spring;
 mod triplets;
 
 pub use contact::{Collider, Contact, Shape};
+pub use damping::Damping;
 pub use gravity::Gravity;
 pub use membrane::Membrane;
 pub use psd::{project_psd, ProjectPsd};
@@ -116,6 +119,12 @@ pub trait Energy: Send + Sync {
         1.0
     }
 
+    /// Whether the term is a dissipation potential (damping) rather than stored energy: it
+    /// enters the step's minimisation but not the reported potential energy.
+    fn is_dissipative(&self) -> bool {
+        false
+    }
+
     /// Called once at the start of every time step with the current positions, velocities and
     /// step `h`, for terms with lagged quantities (friction, adaptive barrier stiffness).
     fn begin_step(&mut self, _x: &[f64], _v: &[f64], _h: f64) {}
@@ -155,6 +164,15 @@ impl EnergySet {
     /// The terms, for per-term reports.
     pub fn terms(&self) -> &[Box<dyn Energy>] {
         &self.terms
+    }
+
+    /// The stored potential energy at `x`: every term but the dissipation potentials, J.
+    pub fn potential(&self, x: &[f64]) -> f64 {
+        self.terms
+            .iter()
+            .filter(|t| !t.is_dissipative())
+            .map(|t| t.energy(x))
+            .sum()
     }
 
     /// Number of terms.
