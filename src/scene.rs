@@ -6,7 +6,8 @@
 
 use crate::cloth::{ClothSpec, Orientation, Pinning};
 use crate::energy::{
-    Collider, Contact, Damping, EnergySet, Gravity, Membrane, Shape, Spring, Springs,
+    Collider, Contact, Damping, EnergySet, Gravity, Membrane, QuadraticBending, Shape, Spring,
+    Springs,
 };
 use crate::error::ModelError;
 use crate::integrator::Method;
@@ -225,6 +226,7 @@ struct RawCloth {
     orientation: Option<String>,
     origin: Option<[f64; 3]>,
     youngs_modulus: Option<f64>,
+    bending_model: Option<String>,
     poisson_ratio: Option<f64>,
     thickness: Option<f64>,
 }
@@ -263,6 +265,8 @@ pub struct Scene {
     pub membrane: Option<(f64, f64, f64)>,
     /// (mass-proportional α 1/s, stiffness-proportional β s) damping
     pub damping: (f64, f64),
+    /// quadratic (isometric) bending of the cloth's triangles, stiffness k_b in J
+    pub quadratic_bending: Option<f64>,
 }
 
 /// The built-in scenes: `(name, TOML source)`.
@@ -455,6 +459,7 @@ impl Scene {
         let solver = Self::solver(raw.solver.unwrap_or_default())?;
 
         let mut membrane = None;
+        let mut quadratic_bending = None;
         let (system, springs, triangles, cloth) = match (raw.cloth, raw.nodes) {
             (Some(_), Some(_)) => {
                 return Err(field(
@@ -496,7 +501,23 @@ impl Scene {
                     })?;
                     membrane = Some(params);
                 }
-                let spec = Self::cloth(c)?;
+                let model = c.bending_model.clone();
+                let mut spec = Self::cloth(c)?;
+                match model.as_deref() {
+                    None | Some("springs") => {}
+                    Some("quadratic") => {
+                        if spec.bending > 0.0 {
+                            quadratic_bending = Some(spec.bending);
+                        }
+                        spec.bending = 0.0;
+                    }
+                    Some(m) => {
+                        return Err(field(
+                            "cloth.bending_model",
+                            format!("unknown bending model `{m}` (expected springs or quadratic)"),
+                        ))
+                    }
+                }
                 let cloth = spec.build()?;
                 (cloth.system, cloth.springs, cloth.triangles, Some(spec))
             }
@@ -565,6 +586,7 @@ impl Scene {
             }
         }
         Ok(Scene {
+            quadratic_bending,
             damping,
             membrane,
             colliders,
@@ -794,6 +816,13 @@ impl Scene {
                 &self.system.positions,
                 self.dt,
             ));
+        }
+        if let Some(kb) = self.quadratic_bending {
+            e.push(QuadraticBending::new(
+                &self.triangles,
+                &self.system.positions,
+                kb,
+            )?);
         }
         if let Some((y, nu, t)) = self.membrane {
             e.push(Membrane::new(

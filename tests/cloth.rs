@@ -96,3 +96,55 @@ fn damping_is_a_dissipation_potential_with_checked_derivatives() {
         .to_string()
         .starts_with("damping.mass: must be finite and >= 0"));
 }
+
+#[test]
+fn quadratic_bending_is_zero_flat_resists_folding_and_matches_finite_differences() {
+    use optistep::derivative_check::check_energy;
+    use optistep::energy::{Energy, QuadraticBending};
+    let cloth = optistep::cloth::ClothSpec {
+        resolution: 5,
+        ..Default::default()
+    }
+    .build()
+    .unwrap();
+    let rest = cloth.system.positions.clone();
+    let b = QuadraticBending::new(&cloth.triangles, &rest, 0.01).unwrap();
+    assert!(b.energy(&rest).abs() < 1e-20);
+    // Any planar configuration (here a sheared, rotated copy) costs nothing; a fold costs.
+    let planar: Vec<f64> = rest
+        .chunks(3)
+        .flat_map(|p| [p[0] + 0.3 * p[2], 0.5 * p[0], p[2]])
+        .collect();
+    let mut folded = rest.clone();
+    for (k, p) in folded.chunks_mut(3).enumerate() {
+        if k % 5 > 2 {
+            p[1] = 0.2 * (p[0] - 0.5);
+        }
+    }
+    assert!(b.energy(&planar).abs() < 1e-18, "{}", b.energy(&planar));
+    assert!(b.energy(&folded) > 1e-4);
+    let r = check_energy(&b, &folded);
+    assert!(
+        r.gradient_error < 1e-6 && r.hessian_error < 1e-6 && r.projected_min_eigenvalue >= -1e-12,
+        "{r:?}"
+    );
+    // In a scene it replaces the bending springs.
+    let text = builtin("cloth").unwrap().replace(
+        "pinned = \"corners\"",
+        "pinned = \"corners\"\nbending_model = \"quadratic\"",
+    );
+    let mut s = Scene::parse(&text).unwrap();
+    s.set_resolution(6).unwrap();
+    let sim = s.simulation().unwrap();
+    let names: Vec<&str> = sim.energy().terms().iter().map(|t| t.name()).collect();
+    assert_eq!(names, ["springs", "bending", "gravity"]);
+    assert!(
+        s.springs.len()
+            < Scene::parse(builtin("cloth").unwrap())
+                .map(|mut c| {
+                    c.set_resolution(6).unwrap();
+                    c.springs.len()
+                })
+                .unwrap()
+    );
+}

@@ -9,6 +9,7 @@
 //! - [`Springs`]: `E = Σ k/2 (ℓ − L)²` with an analytic PSD projection;
 //! - [`Gravity`]: the linear potential `E = −Σ mᵢ g·xᵢ`;
 //! - [`Membrane`]: St. Venant–Kirchhoff triangles (plane stress);
+//! - [`QuadraticBending`]: the isometric bending model, constant Hessian;
 //! - [`Damping`]: mass- and stiffness-proportional damping as a dissipation potential;
 //! - [`Contact`]: IPC's log barrier against planes and spheres, with a CCD step filter;
 //! - [`EnergySet`]: a sum of terms, itself an energy.
@@ -16,6 +17,7 @@
 //! Users add their own terms by implementing [`Energy`]; `optistep::derivative_check` verifies
 //! a new term against finite differences.
 
+mod bending;
 mod contact;
 mod damping;
 mod gravity;
@@ -24,6 +26,7 @@ mod psd;
 mod spring;
 mod triplets;
 
+pub use bending::QuadraticBending;
 pub use contact::{Collider, Contact, Shape};
 pub use damping::Damping;
 pub use gravity::Gravity;
