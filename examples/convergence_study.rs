@@ -8,16 +8,12 @@ use optistep::plot::{Figure, Legend, Series};
 use optistep::scene::{builtin, Scene};
 use optistep::solver::SolverSettings;
 use optistep::study::{self, Reference};
-use optistep::Simulation;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scene = Scene::parse(builtin("smooth-chain").ok_or("no smooth-chain")?)?;
-    let build =
-        |method: Method, dt: f64, settings: &SolverSettings| -> Result<Simulation, String> {
-            let mut s = scene.clone();
-            (s.method, s.dt, s.solver) = (method, dt, settings.clone());
-            s.simulation().map_err(|e| e.to_string())
-        };
+    let build = |method: Method, dt: f64, settings: &SolverSettings| {
+        scene.simulation_with(method, dt, settings)
+    };
     let t_end = scene.dt * scene.steps as f64;
     let dts: Vec<f64> = (0..4).map(|k| scene.dt / 2f64.powi(k)).collect();
     let reference = Reference::compute(&build, t_end, dts[3] / 16.0, 1, &scene.solver)?;

@@ -7,17 +7,13 @@ use optistep::integrator::Method;
 use optistep::plot::{Figure, Legend, Series};
 use optistep::scene::{builtin, Scene};
 use optistep::solver::SolverSettings;
-use optistep::Simulation;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut scene = Scene::parse(builtin("bench-cloth").ok_or("no bench-cloth")?)?;
     scene.set_resolution(24)?;
-    let build =
-        |method: Method, dt: f64, settings: &SolverSettings| -> Result<Simulation, String> {
-            let mut s = scene.clone();
-            (s.method, s.dt, s.solver) = (method, dt, settings.clone());
-            s.simulation().map_err(|e| e.to_string())
-        };
+    let build = |method: Method, dt: f64, settings: &SolverSettings| {
+        scene.simulation_with(method, dt, settings)
+    };
     let steps = 10;
     let runs = optistep::study::line_search(&build, scene.method, scene.dt, steps, &scene.solver);
     println!(

@@ -855,6 +855,19 @@ impl Scene {
         Ok(e)
     }
 
+    /// A simulation of the scene with another method, step and solver settings: the builder
+    /// every study takes (`|m, h, s| scene.simulation_with(m, h, s)`).
+    pub fn simulation_with(
+        &self,
+        method: Method,
+        dt: f64,
+        settings: &SolverSettings,
+    ) -> Result<Simulation, String> {
+        let mut s = self.clone();
+        (s.method, s.dt, s.solver) = (method, dt, settings.clone());
+        s.simulation().map_err(|e| e.to_string())
+    }
+
     /// A simulation of the scene. Fails if the method needs a solve and every node is fixed.
     pub fn simulation(&self) -> Result<Simulation, SceneError> {
         if !self.method.is_explicit() && self.system.free_dof_count() == 0 {

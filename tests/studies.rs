@@ -14,11 +14,7 @@ fn smooth() -> Scene {
 fn builder(
     scene: &Scene,
 ) -> impl Fn(Method, f64, &SolverSettings) -> Result<Simulation, String> + '_ {
-    move |method, dt, settings| {
-        let mut s = scene.clone();
-        (s.method, s.dt, s.solver) = (method, dt, settings.clone());
-        s.simulation().map_err(|e| e.to_string())
-    }
+    move |method, dt, settings| scene.simulation_with(method, dt, settings)
 }
 
 #[test]

@@ -91,13 +91,7 @@ fn method_label(m: &Method) -> String {
 fn builder(
     scene: &Scene,
 ) -> impl Fn(Method, f64, &SolverSettings) -> Result<Simulation, String> + '_ {
-    move |method, dt, settings| {
-        let mut s = scene.clone();
-        s.method = method;
-        s.dt = dt;
-        s.solver = settings.clone();
-        s.simulation().map_err(|e| e.to_string())
-    }
+    move |method, dt, settings| scene.simulation_with(method, dt, settings)
 }
 
 fn csv(path: &Path, header: &str, rows: &[String]) -> Result<()> {
