@@ -226,8 +226,10 @@ impl Simulation {
                 // (α < 1 from xⁿ towards it), start from xⁿ itself, as IPC does: a guess pulled
                 // back to a sliver of the gap sits where the barrier is so stiff that the
                 // Newton step, and with it the step criterion, is tiny before anything is solved.
+                let mut feasible = x0.clone();
+                self.energy.make_feasible(&mut feasible);
                 let mut start = vec![0.0; y0.len()];
-                self.dof_map.gather(&x0, &mut start);
+                self.dof_map.gather(&feasible, &mut start);
                 let towards: Vec<f64> = y0.iter().zip(&start).map(|(g, s)| g - s).collect();
                 if ip.max_step_fraction(&start, &towards) < 1.0 {
                     y0 = start;

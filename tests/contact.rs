@@ -130,3 +130,43 @@ fn scenes_with_colliders_validate_their_fields() {
         .starts_with("contact.distance: must be finite and > 0 m"));
     assert!(err("[[colliders]]\nkind = \"plane\"\npoint = [0.0, 0.0, 0.0]\nnormal = [0.0, 1.0, 0.0]\nfriction = 0.5\n").contains("friction is not implemented yet"));
 }
+
+#[test]
+fn a_rising_plane_pushes_a_node_up_without_passing_it() {
+    let dhat = 1e-3;
+    let mut system = System::new();
+    system
+        .add_node([0.0, 0.05, 0.0], [0.0; 3], 0.1, false)
+        .unwrap();
+    let g = [0.0, -9.81, 0.0];
+    let plane = Collider {
+        shape: Shape::Plane {
+            point: Vector3::zeros(),
+            normal: Vector3::new(0.0, 1.0, 0.0),
+        },
+        velocity: Vector3::new(0.0, 0.5, 0.0),
+    };
+    let mut energy = EnergySet::new();
+    energy.push(Gravity::new(g, &system.masses));
+    energy.push(Contact::new(
+        vec![plane],
+        vec![0],
+        dhat,
+        Contact::stiffness_rule(0.1, g, dhat),
+    ));
+    let h = 0.01;
+    let mut sim =
+        Simulation::new(system, energy, Method::BackwardEuler, h, Default::default()).unwrap();
+    for step in 1..=100 {
+        sim.step().unwrap();
+        let gap = sim.system().positions[1] - 0.5 * step as f64 * h;
+        assert!(
+            gap > 0.0,
+            "step {step}: the node is {gap:e} m behind the plane"
+        );
+    }
+    // After the node lands it rides on the plane, at the plane's speed, inside the barrier.
+    let gap = sim.system().positions[1] - 0.5;
+    assert!(gap < dhat, "gap {gap:e}");
+    assert!((sim.system().velocities[1] - 0.5).abs() < 1e-3);
+}

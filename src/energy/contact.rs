@@ -123,6 +123,7 @@ pub struct Contact {
     kappa_initial: f64,
     time: f64,
     offsets: Vec<Vector3<f64>>,
+    previous_offsets: Vec<Vector3<f64>>,
 }
 
 impl Contact {
@@ -136,6 +137,7 @@ impl Contact {
             kappa,
             kappa_initial: kappa,
             time: 0.0,
+            previous_offsets: offsets.clone(),
             offsets,
         }
     }
@@ -248,9 +250,34 @@ impl Energy for Contact {
         alpha
     }
 
+    /// A collider that moved by more than half the gap towards a vertex during this step's
+    /// prescribed motion carries the vertex along its normal, to half the old gap (at most
+    /// `d̂/2`): the step then starts feasible. Static colliders never move a vertex.
+    fn make_feasible(&self, x: &mut [f64]) {
+        for &i in &self.nodes {
+            for ((c, o), po) in self
+                .colliders
+                .iter()
+                .zip(&self.offsets)
+                .zip(&self.previous_offsets)
+            {
+                let p = Self::point(x, i);
+                let (d_new, n, _) = c.distance(&p, o);
+                let (d_old, _, _) = c.distance(&p, po);
+                let target = 0.5 * d_old.min(self.dhat);
+                if d_old > 0.0 && d_new < target {
+                    for k in 0..3 {
+                        x[3 * i + k] += (target - d_new) * n[k];
+                    }
+                }
+            }
+        }
+    }
+
     fn begin_step(&mut self, x: &[f64], _v: &[f64], h: f64) {
         // The step ends at t + h: the colliders' prescribed positions there.
         self.time += h;
+        self.previous_offsets.clone_from(&self.offsets);
         for (o, c) in self.offsets.iter_mut().zip(&self.colliders) {
             *o = c.velocity * self.time;
         }

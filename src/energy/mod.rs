@@ -122,6 +122,11 @@ pub trait Energy: Send + Sync {
         1.0
     }
 
+    /// Moves `x` (full positions, the step's start) where the term would be infinite there,
+    /// e.g. where a prescribed collider has moved onto a vertex since the last step. Default:
+    /// nothing to do.
+    fn make_feasible(&self, _x: &mut [f64]) {}
+
     /// Whether the term is a dissipation potential (damping) rather than stored energy: it
     /// enters the step's minimisation but not the reported potential energy.
     fn is_dissipative(&self) -> bool {
@@ -227,6 +232,12 @@ impl Energy for EnergySet {
             .iter()
             .map(|t| t.max_step_fraction(x, dx))
             .fold(1.0, f64::min)
+    }
+
+    fn make_feasible(&self, x: &mut [f64]) {
+        for t in &self.terms {
+            t.make_feasible(x);
+        }
     }
 
     fn begin_step(&mut self, x: &[f64], v: &[f64], h: f64) {
