@@ -79,16 +79,9 @@ fn default_scene_runs() {
 fn every_method_runs_a_hand_written_network_and_writes_states() {
     let d = dir("methods");
     let scene = write(&d, "net.toml", NETWORK.as_bytes());
-    for method in [
-        "forward-euler",
-        "symplectic-euler",
-        "backward-euler",
-        "trapezoid",
-        "implicit-midpoint",
-        "bdf2",
-        "newmark",
-        "family",
-    ] {
+    // Every name the library accepts, so a new method is exercised here automatically.
+    assert_eq!(optistep::integrator::Method::NAMES.len(), 8);
+    for method in optistep::integrator::Method::NAMES {
         let states = d.join(format!("{method}.csv"));
         let o = optistep(&[
             "run",
