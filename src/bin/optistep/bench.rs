@@ -85,29 +85,15 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         let steps = scene.steps as f64;
         let pct = |v: f64| 100.0 * v / total;
         let other = total - asm - fac - sol - ls;
+        let (per_step, fact_per_it) = (its as f64 / steps, facts as f64 / its.max(1) as f64);
+        let (ms_step, ms_it) = (1e3 * total / steps, 1e3 * total / its.max(1) as f64);
+        let shares = [asm, fac, sol, ls, other].map(pct);
+        let [p_asm, p_fac, p_sol, p_ls, p_oth] = shares;
         println!(
-            "{n:>4} {dofs:>7} {nnz_h:>9} {nnz_l:>10} {:>9.2} {most:>4} {capped:>4} {:>9.2} {:>9.2} {:>9.3}  {:>5.1} {:>5.1} {:>5.1} {:>5.1} {:>5.1}  {peak:>8.1}",
-            its as f64 / steps,
-            facts as f64 / its.max(1) as f64,
-            1e3 * total / steps,
-            1e3 * total / its.max(1) as f64,
-            pct(asm),
-            pct(fac),
-            pct(sol),
-            pct(ls),
-            pct(other)
+            "{n:>4} {dofs:>7} {nnz_h:>9} {nnz_l:>10} {per_step:>9.2} {most:>4} {capped:>4} {fact_per_it:>9.2} {ms_step:>9.2} {ms_it:>9.3}  {p_asm:>5.1} {p_fac:>5.1} {p_sol:>5.1} {p_ls:>5.1} {p_oth:>5.1}  {peak:>8.1}"
         );
         rows.push(format!(
-            "{n},{dofs},{nnz_h},{nnz_l},{:.3},{most},{capped},{:.3},{:.3},{:.4},{:.2},{:.2},{:.2},{:.2},{:.2},{peak:.1},{}",
-            its as f64 / steps,
-            facts as f64 / its.max(1) as f64,
-            1e3 * total / steps,
-            1e3 * total / its.max(1) as f64,
-            pct(asm),
-            pct(fac),
-            pct(sol),
-            pct(ls),
-            pct(other),
+            "{n},{dofs},{nnz_h},{nnz_l},{per_step:.3},{most},{capped},{fact_per_it:.3},{ms_step:.3},{ms_it:.4},{p_asm:.2},{p_fac:.2},{p_sol:.2},{p_ls:.2},{p_oth:.2},{peak:.1},{}",
             scene.steps
         ));
     }
