@@ -6,8 +6,8 @@
 
 use crate::cloth::{ClothSpec, Orientation, Pinning};
 use crate::energy::{
-    Collider, Contact, Damping, EnergySet, Gravity, Membrane, QuadraticBending, Shape, Spring,
-    Springs,
+    Collider, Contact, Damping, DihedralBending, EnergySet, Gravity, Membrane, QuadraticBending,
+    Shape, Spring, Springs,
 };
 use crate::error::ModelError;
 use crate::integrator::Method;
@@ -265,8 +265,18 @@ pub struct Scene {
     pub membrane: Option<(f64, f64, f64)>,
     /// (mass-proportional α 1/s, stiffness-proportional β s) damping
     pub damping: (f64, f64),
-    /// quadratic (isometric) bending of the cloth's triangles, stiffness k_b in J
-    pub quadratic_bending: Option<f64>,
+    /// bending of the cloth's triangles by a hinge model, stiffness k_b in J (`None` when the
+    /// cloth bends by springs or not at all)
+    pub bending: Option<(BendingModel, f64)>,
+}
+
+/// How a cloth's triangles resist bending when the cloth has a bending stiffness.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BendingModel {
+    /// discrete-shell dihedral-angle bending ([`DihedralBending`])
+    Dihedral,
+    /// the quadratic (isometric) model ([`QuadraticBending`]): constant Hessian
+    Quadratic,
 }
 
 /// The built-in scenes: `(name, TOML source)`.
@@ -459,7 +469,7 @@ impl Scene {
         let solver = Self::solver(raw.solver.unwrap_or_default())?;
 
         let mut membrane = None;
-        let mut quadratic_bending = None;
+        let mut bending = None;
         let (system, springs, triangles, cloth) = match (raw.cloth, raw.nodes) {
             (Some(_), Some(_)) => {
                 return Err(field(
@@ -505,18 +515,23 @@ impl Scene {
                 let mut spec = Self::cloth(c)?;
                 match model.as_deref() {
                     None | Some("springs") => {}
-                    Some("quadratic") => {
+                    Some(m @ ("dihedral" | "quadratic")) => {
+                        let model = if m == "dihedral" {
+                            BendingModel::Dihedral
+                        } else {
+                            BendingModel::Quadratic
+                        };
                         if spec.bending > 0.0 {
-                            quadratic_bending = Some(spec.bending);
+                            bending = Some((model, spec.bending));
                         }
                         spec.bending = 0.0;
                     }
-                    Some(m) => {
-                        return Err(field(
-                            "cloth.bending_model",
-                            format!("unknown bending model `{m}` (expected springs or quadratic)"),
-                        ))
-                    }
+                    Some(m) => return Err(field(
+                        "cloth.bending_model",
+                        format!(
+                            "unknown bending model `{m}` (expected springs, dihedral or quadratic)"
+                        ),
+                    )),
                 }
                 let cloth = spec.build()?;
                 (cloth.system, cloth.springs, cloth.triangles, Some(spec))
@@ -586,7 +601,7 @@ impl Scene {
             }
         }
         Ok(Scene {
-            quadratic_bending,
+            bending,
             damping,
             membrane,
             colliders,
@@ -817,12 +832,18 @@ impl Scene {
                 self.dt,
             ));
         }
-        if let Some(kb) = self.quadratic_bending {
-            e.push(QuadraticBending::new(
+        match self.bending {
+            Some((BendingModel::Quadratic, kb)) => e.push(QuadraticBending::new(
                 &self.triangles,
                 &self.system.positions,
                 kb,
-            )?);
+            )?),
+            Some((BendingModel::Dihedral, kb)) => e.push(DihedralBending::new(
+                &self.triangles,
+                &self.system.positions,
+                kb,
+            )?),
+            None => {}
         }
         if let Some((y, nu, t)) = self.membrane {
             e.push(Membrane::new(

@@ -1,5 +1,6 @@
 //! Cloth scenes beyond springs: the membrane cloth runs, and its fields are validated.
 
+use approx::assert_relative_eq;
 use optistep::scene::{builtin, Scene};
 
 #[test]
@@ -8,7 +9,7 @@ fn stiff_membrane_cloth_hangs_from_two_corners() {
     scene.set_resolution(8).unwrap();
     let mut sim = scene.simulation().unwrap();
     let names: Vec<&str> = sim.energy().terms().iter().map(|t| t.name()).collect();
-    assert_eq!(names, ["springs", "membrane", "gravity"]);
+    assert_eq!(names, ["bending", "membrane", "gravity"]);
     let e0 = sim.total_energy();
     for _ in 0..20 {
         let s = sim.step().unwrap();
@@ -147,4 +148,47 @@ fn quadratic_bending_is_zero_flat_resists_folding_and_matches_finite_differences
                 })
                 .unwrap()
     );
+}
+
+/// Rolling a flat sheet isometrically onto a cylinder of radius R: on the generator's grid of
+/// right triangles each quad stays planar (its diagonal does not bend), the edges across the
+/// roll do not bend, and each interior edge along the axis bends by exactly `θ = s/R`. With
+/// weight `3ℓ̄²/(Ā₁+Ā₂) = 3`, the dihedral energy is then exactly
+/// `3 (n−2)/(n−1) · k_b A/(2R²)` — three times the continuum `(k_b/2)∫(2H)² dA`, the known mesh
+/// dependence of hinge energies (an equilateral mesh spreads the curvature over all three edge
+/// directions). The quadratic model, built on the same stencil, must give the same number up
+/// to its small-angle approximation `O(θ²)`, so `k_b` means the same in both models.
+#[test]
+fn bending_models_agree_on_a_sheet_rolled_onto_a_cylinder() {
+    use optistep::energy::{DihedralBending, Energy, QuadraticBending};
+    let n = 33;
+    let cloth = optistep::cloth::ClothSpec {
+        resolution: n,
+        ..Default::default()
+    }
+    .build()
+    .unwrap();
+    let rest = cloth.system.positions.clone();
+    let kb = 0.01;
+    let dihedral = DihedralBending::new(&cloth.triangles, &rest, kb).unwrap();
+    let quadratic = QuadraticBending::new(&cloth.triangles, &rest, kb).unwrap();
+    let spacing = 1.0 / (n - 1) as f64;
+    for radius in [0.5, 1.0, 3.0] {
+        // x ↦ arc length around the axis z: an isometry of the plane y = 0.
+        let rolled: Vec<f64> = rest
+            .chunks(3)
+            .flat_map(|p| {
+                let phi = p[0] / radius;
+                [radius * phi.sin(), radius * (1.0 - phi.cos()), p[2]]
+            })
+            .collect();
+        let exact = 3.0 * (n - 2) as f64 / (n - 1) as f64 * 0.5 * kb / (radius * radius);
+        assert_relative_eq!(dihedral.energy(&rolled), exact, max_relative = 1e-9);
+        let theta = spacing / radius;
+        assert_relative_eq!(
+            quadratic.energy(&rolled),
+            exact,
+            max_relative = theta * theta
+        );
+    }
 }

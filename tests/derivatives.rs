@@ -6,7 +6,8 @@ use approx::assert_relative_eq;
 use nalgebra::DMatrix;
 use optistep::derivative_check::check_energy;
 use optistep::energy::{
-    Energy, EnergySet, Gravity, HessianMode, HessianTriplets, Membrane, Spring, Springs,
+    DihedralBending, Energy, EnergySet, Gravity, HessianMode, HessianTriplets, Membrane, Spring,
+    Springs,
 };
 use optistep::model::DofMap;
 use optistep::solver::IncrementalPotential;
@@ -115,7 +116,73 @@ fn random_membrane(seed: u64) -> (Membrane, Vec<f64>) {
     (m, x)
 }
 
+/// The triangles of a 3×3-vertex patch, consistently oriented.
+fn patch_triangles() -> Vec<[usize; 3]> {
+    let mut tris = Vec::new();
+    for j in 0..2 {
+        for i in 0..2 {
+            let (a, b, c, d) = (
+                3 * j + i,
+                3 * j + i + 1,
+                3 * (j + 1) + i + 1,
+                3 * (j + 1) + i,
+            );
+            tris.push([a, b, c]);
+            tris.push([a, c, d]);
+        }
+    }
+    tris
+}
+
+/// Discrete-shell bending on a 3×3 patch with a curved random rest shape (out-of-plane
+/// bumps of 0.1 on a 0.5 grid), bent randomly by up to ~±60° per hinge.
+fn random_shell(seed: u64) -> (DihedralBending, Vec<f64>) {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let rest: Vec<f64> = (0..9)
+        .flat_map(|v| {
+            [
+                0.5 * (v % 3) as f64 + 0.05 * rng.random_range(-1.0..1.0),
+                0.5 * (v / 3) as f64 + 0.05 * rng.random_range(-1.0..1.0),
+                0.1 * rng.random_range(-1.0..1.0),
+            ]
+        })
+        .collect();
+    let b = DihedralBending::new(&patch_triangles(), &rest, 2e-2).unwrap();
+    let x = rest
+        .iter()
+        .map(|c| c + 0.15 * rng.random_range(-1.0..1.0))
+        .collect();
+    (b, x)
+}
+
+/// One hinge on the edge (0,0,0)–(1,0,0) with its wings folded by `phi` about the edge and
+/// twisted a little off-symmetric, flat at rest.
+fn single_hinge(phi: f64) -> (DihedralBending, Vec<f64>) {
+    let rest = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.4, 1.0, 0.0, 0.7, -0.8, 0.0];
+    let b = DihedralBending::new(&[[0, 1, 2], [1, 0, 3]], &rest, 1.0).unwrap();
+    let (s, c) = (phi / 2.0).sin_cos();
+    let x = vec![
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+        0.0,
+        0.4,
+        c,
+        s,
+        0.7,
+        -0.8 * c,
+        0.8 * s,
+    ];
+    (b, x)
+}
+
 derivative_tests! {
+    dihedral_bending_on_curved_rest_shapes_and_random_bends: |seed| {
+        let (b, x) = random_shell(400 + seed);
+        (Box::new(b) as Box<dyn Energy>, x)
+    };
     membrane_on_random_deformations: |seed| {
         let (m, x) = random_membrane(300 + seed);
         (Box::new(m) as Box<dyn Energy>, x)
@@ -242,4 +309,23 @@ fn membrane_vanishes_at_rest_and_is_invariant_under_rigid_motions() {
     let (e0, e1) = (m.energy(&x), m.energy(&moved));
     assert!(e0 > 1e-3);
     assert_relative_eq!(e0, e1, max_relative = 1e-12);
+}
+
+/// Near flat (where an `acos` formulation has an infinite derivative) and near folded (the
+/// wings almost on top of each other), the dihedral term's derivatives stay exact.
+#[test]
+fn dihedral_bending_is_exact_near_flat_and_near_folded() {
+    use std::f64::consts::PI;
+    for phi in [1e-9, -1e-7, 1e-3, 1.0, -2.0, PI - 1e-2, -(PI - 1e-3)] {
+        let (b, x) = single_hinge(phi);
+        let theta = b.angles(&x).next().unwrap();
+        assert_relative_eq!(theta.abs(), phi.abs(), max_relative = 1e-9);
+        // E = ½ k_b 3ℓ̄²/(Ā₁+Ā₂) θ², Ā₁ + Ā₂ = (1 + 0.8)/2.
+        assert_relative_eq!(
+            b.energy(&x),
+            0.5 * 3.0 / 0.9 * phi * phi,
+            max_relative = 1e-9
+        );
+        assert_derivatives(&b, &x);
+    }
 }

@@ -1,6 +1,7 @@
 //! St. Venant–Kirchhoff membrane on triangles.
 
-use super::{Energy, HessianMode, HessianTriplets, ProjectPsd};
+use super::psd::ProjectPsdTranslationFree;
+use super::{Energy, HessianMode, HessianTriplets};
 use crate::error::ModelError;
 use nalgebra::{Matrix2, Matrix3, SMatrix, Vector3};
 
@@ -204,7 +205,7 @@ impl Energy for Membrane {
             let mut h: Matrix9 = b.transpose() * kf * b * (e.area * self.thickness);
             if mode == HessianMode::Projected {
                 h = (h + h.transpose()) * 0.5;
-                h.project_psd();
+                h.project_psd_translation_free();
             }
             for (p, &np) in e.nodes.iter().enumerate() {
                 for (q, &nq) in e.nodes.iter().enumerate() {

@@ -9,6 +9,7 @@
 //! - [`Springs`]: `E = Σ k/2 (ℓ − L)²` with an analytic PSD projection;
 //! - [`Gravity`]: the linear potential `E = −Σ mᵢ g·xᵢ`;
 //! - [`Membrane`]: St. Venant–Kirchhoff triangles (plane stress);
+//! - [`DihedralBending`]: discrete-shell bending on the dihedral angle of each interior edge;
 //! - [`QuadraticBending`]: the isometric bending model, constant Hessian;
 //! - [`Damping`]: mass- and stiffness-proportional damping as a dissipation potential;
 //! - [`Contact`]: IPC's log barrier against planes and spheres, with a CCD step filter;
@@ -21,12 +22,13 @@ mod bending;
 mod contact;
 mod damping;
 mod gravity;
+mod hinge;
 mod membrane;
 mod psd;
 mod spring;
 mod triplets;
 
-pub use bending::QuadraticBending;
+pub use bending::{DihedralBending, QuadraticBending};
 pub use contact::{Collider, Contact, Shape};
 pub use damping::Damping;
 pub use gravity::Gravity;
