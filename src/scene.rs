@@ -150,6 +150,7 @@ struct RawDamping {
 #[serde(deny_unknown_fields)]
 struct RawContact {
     distance: Option<f64>,
+    stick_velocity: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -260,6 +261,8 @@ pub struct Scene {
     pub colliders: Vec<Collider>,
     /// barrier activation distance d̂, m
     pub contact_distance: f64,
+    /// friction's stick velocity ε_v, m/s: slower slips count as sticking
+    pub stick_velocity: f64,
     /// St. Venant–Kirchhoff membrane on the cloth's triangles: (Young's modulus Pa, Poisson
     /// ratio, thickness m), rest shape the initial mesh
     pub membrane: Option<(f64, f64, f64)>,
@@ -526,12 +529,14 @@ impl Scene {
                         }
                         spec.bending = 0.0;
                     }
-                    Some(m) => return Err(field(
-                        "cloth.bending_model",
-                        format!(
+                    Some(m) => {
+                        return Err(field(
+                            "cloth.bending_model",
+                            format!(
                             "unknown bending model `{m}` (expected springs, dihedral or quadratic)"
                         ),
-                    )),
+                        ))
+                    }
                 }
                 let cloth = spec.build()?;
                 (cloth.system, cloth.springs, cloth.triangles, Some(spec))
@@ -574,10 +579,16 @@ impl Scene {
                 (system, springs, Vec::new(), None)
             }
         };
+        let raw_contact = raw.contact.unwrap_or_default();
         let contact_distance = finite_positive(
             "contact.distance",
-            raw.contact.and_then(|c| c.distance).unwrap_or(1e-3),
+            raw_contact.distance.unwrap_or(1e-3),
             "m",
+        )?;
+        let stick_velocity = finite_positive(
+            "contact.stick_velocity",
+            raw_contact.stick_velocity.unwrap_or(1e-3),
+            "m/s",
         )?;
         let colliders = raw
             .colliders
@@ -606,6 +617,7 @@ impl Scene {
             membrane,
             colliders,
             contact_distance,
+            stick_velocity,
             name: raw.name.unwrap_or_else(|| "scene".into()),
             description: raw.description.unwrap_or_default(),
             gravity,
@@ -657,25 +669,22 @@ impl Scene {
                 ))
             }
         };
-        if let Some(mu) = c.friction {
-            if !(mu.is_finite() && mu >= 0.0) {
-                return Err(field(
-                    key("friction"),
-                    format!("must be finite and >= 0, got {mu}"),
-                ));
-            }
-            if mu > 0.0 {
-                return Err(field(
-                    key("friction"),
-                    "friction is not implemented yet; use 0 (frictionless contact)",
-                ));
-            }
+        let friction = c.friction.unwrap_or(0.0);
+        if !(friction.is_finite() && friction >= 0.0) {
+            return Err(field(
+                key("friction"),
+                format!("must be finite and >= 0, got {friction}"),
+            ));
         }
         let velocity = match c.velocity {
             Some(v) => vector("velocity", Some(v))?,
             None => Vector3::zeros(),
         };
-        Ok(Collider { shape, velocity })
+        Ok(Collider {
+            shape,
+            velocity,
+            friction,
+        })
     }
 
     fn solver(raw: RawSolver) -> Result<SolverSettings, SceneError> {
@@ -866,12 +875,10 @@ impl Scene {
                 .map(|&i| self.system.masses[i])
                 .fold(0.0, f64::max);
             let kappa = Contact::stiffness_rule(heaviest, self.gravity, self.contact_distance);
-            e.push(Contact::new(
-                self.colliders.clone(),
-                free,
-                self.contact_distance,
-                kappa,
-            ));
+            e.push(
+                Contact::new(self.colliders.clone(), free, self.contact_distance, kappa)
+                    .with_stick_velocity(self.stick_velocity),
+            );
         }
         Ok(e)
     }

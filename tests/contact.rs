@@ -2,7 +2,8 @@
 //! resting node that settles inside the barrier's range.
 
 use nalgebra::Vector3;
-use optistep::energy::{Collider, Contact, EnergySet, Gravity, Shape};
+use optistep::derivative_check::check_energy;
+use optistep::energy::{Collider, Contact, Energy, EnergySet, Gravity, Shape};
 use optistep::integrator::Method;
 use optistep::scene::{builtin, Scene};
 use optistep::{Simulation, System};
@@ -128,7 +129,20 @@ fn scenes_with_colliders_validate_their_fields() {
     );
     assert!(err("[contact]\ndistance = 0.0\n")
         .starts_with("contact.distance: must be finite and > 0 m"));
-    assert!(err("[[colliders]]\nkind = \"plane\"\npoint = [0.0, 0.0, 0.0]\nnormal = [0.0, 1.0, 0.0]\nfriction = 0.5\n").contains("friction is not implemented yet"));
+    let plane =
+        "[[colliders]]\nkind = \"plane\"\npoint = [0.0, 0.0, 0.0]\nnormal = [0.0, 1.0, 0.0]\n";
+    assert_eq!(
+        err(&format!("{plane}friction = -0.1\n")),
+        "colliders[0].friction: must be finite and >= 0, got -0.1"
+    );
+    assert!(err("[contact]\nstick_velocity = 0.0\n")
+        .starts_with("contact.stick_velocity: must be finite and > 0 m/s"));
+    let scene = Scene::parse(&format!(
+        "{base}{plane}friction = 0.5\n[contact]\nstick_velocity = 2e-3\n"
+    ))
+    .unwrap();
+    assert_eq!(scene.colliders[0].friction, 0.5);
+    assert_eq!(scene.stick_velocity, 2e-3);
 }
 
 #[test]
@@ -145,6 +159,7 @@ fn a_rising_plane_pushes_a_node_up_without_passing_it() {
             normal: Vector3::new(0.0, 1.0, 0.0),
         },
         velocity: Vector3::new(0.0, 0.5, 0.0),
+        friction: 0.0,
     };
     let mut energy = EnergySet::new();
     energy.push(Gravity::new(g, &system.masses));
@@ -169,4 +184,136 @@ fn a_rising_plane_pushes_a_node_up_without_passing_it() {
     let gap = sim.system().positions[1] - 0.5;
     assert!(gap < dhat, "gap {gap:e}");
     assert!((sim.system().velocities[1] - 0.5).abs() < 1e-3);
+}
+
+/// Barrier plus lagged friction against finite differences, with slips both inside the
+/// smoothing range (`‖u‖ < ε_v h`: static friction) and beyond it (kinetic), on a plane and a
+/// sphere. ε_v is large here so the finite-difference step stays far from the `C¹` seam at
+/// `‖u‖ = ε_v h`.
+#[test]
+fn friction_matches_finite_differences_when_sticking_and_sliding() {
+    let plane = Collider {
+        friction: 0.4,
+        ..Collider::fixed(Shape::Plane {
+            point: Vector3::zeros(),
+            normal: Vector3::new(0.2, 1.0, -0.1).normalize(),
+        })
+    };
+    let sphere = Collider {
+        friction: 0.7,
+        ..Collider::fixed(Shape::Sphere {
+            center: Vector3::new(3.0, -1.0, 0.0),
+            radius: 1.0,
+        })
+    };
+    let h = 0.01;
+    // node 0 near the plane, node 1 near the sphere's top (3, 0, 0)
+    let start = [0.0, 0.03, 0.0, 3.0, 0.02, 0.01];
+    let mut c = Contact::new(vec![plane, sphere], vec![0, 1], 0.1, 50.0).with_stick_velocity(10.0);
+    c.begin_step(&start, &[0.0; 6], h);
+    assert_eq!(c.friction_pairs(), 2);
+    let epsilon = 10.0 * h;
+    for slip in [0.3 * epsilon, 3.0 * epsilon] {
+        let x = [
+            slip,
+            0.03,
+            0.5 * slip,
+            3.0 - 0.6 * slip,
+            0.02,
+            0.01 + 0.8 * slip,
+        ];
+        let r = check_energy(&c, &x);
+        assert!(
+            r.gradient_error < 1e-6 && r.hessian_error < 1e-6,
+            "slip {slip}: {r:?}"
+        );
+        assert!(r.projected_min_eigenvalue >= -1e-12);
+        // The friction part is dissipation, not stored energy.
+        assert!(c.dissipation(&x) > 0.0 && c.dissipation(&x) < c.energy(&x));
+    }
+}
+
+/// The distance at which the barrier holds up a normal load `load`: `−b'(d) = load`.
+fn equilibrium_gap(kappa: f64, dhat: f64, load: f64) -> f64 {
+    let force = |d: f64| {
+        let (s, l) = (d - dhat, (d / dhat).ln());
+        kappa * (2.0 * s * l + s * s / d)
+    };
+    let (mut lo, mut hi) = (1e-12 * dhat, dhat);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if force(mid) > load {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// A node on an incline of angle α with friction μ: it sticks when tan α < μ and slides when
+/// tan α > μ. Sticking under the smoothed law is a slow creep at the speed where the static
+/// force `μλ f₁` balances the slope, `v = ε_v (1 − √(1 − tan α/μ))`; sliding is the kinetic
+/// law's constant acceleration `a = g (sin α − μ cos α)`, which backward Euler integrates to
+/// `s = a t (t + h)/2`.
+#[test]
+fn a_node_on_an_incline_sticks_below_the_friction_angle_and_slides_above() {
+    let (mu, g, m, dhat, h, eps_v): (f64, f64, f64, f64, f64, f64) =
+        (0.4, 9.81, 0.2, 1e-3, 0.01, 1e-3);
+    let steps = 100;
+    for ratio in [0.8, 1.25] {
+        let alpha = (ratio * mu).atan();
+        let normal = Vector3::new(alpha.sin(), alpha.cos(), 0.0);
+        let downhill = Vector3::new(alpha.cos(), -alpha.sin(), 0.0);
+        let kappa = Contact::stiffness_rule(m, [0.0, -g, 0.0], dhat);
+        // Start at rest where the barrier carries the normal load m g cos α.
+        let gap = equilibrium_gap(kappa, dhat, m * g * alpha.cos());
+        let start = normal * gap;
+        let mut system = System::new();
+        system.add_node(start.into(), [0.0; 3], m, false).unwrap();
+        let incline = Collider {
+            friction: mu,
+            ..Collider::fixed(Shape::Plane {
+                point: Vector3::zeros(),
+                normal,
+            })
+        };
+        let mut energy = EnergySet::new();
+        energy.push(Gravity::new([0.0, -g, 0.0], &system.masses));
+        energy.push(Contact::new(vec![incline], vec![0], dhat, kappa).with_stick_velocity(eps_v));
+        let settings = optistep::solver::SolverSettings {
+            tolerance: 1e-8,
+            ..Default::default()
+        };
+        let mut sim = Simulation::new(system, energy, Method::BackwardEuler, h, settings).unwrap();
+        for _ in 0..steps {
+            sim.step().unwrap();
+            let p = Vector3::from_column_slice(&sim.system().positions);
+            let d = p.dot(&normal);
+            assert!(d > 0.0 && d < dhat, "gap {d:e}");
+        }
+        let p = Vector3::from_column_slice(&sim.system().positions);
+        let v = Vector3::from_column_slice(&sim.system().velocities);
+        let (slid, speed) = ((p - start).dot(&downhill), v.dot(&downhill));
+        let t = steps as f64 * h;
+        if ratio < 1.0 {
+            let creep = eps_v * (1.0 - (1.0 - ratio).sqrt());
+            assert!(
+                (speed - creep).abs() < 0.02 * creep,
+                "sticking: speed {speed:e} vs creep {creep:e}"
+            );
+            assert!(slid < eps_v * t, "sticking: slid {slid:e} m");
+        } else {
+            let a = g * (alpha.sin() - mu * alpha.cos());
+            let expected = 0.5 * a * t * (t + h);
+            assert!(
+                (slid - expected).abs() < 0.01 * expected,
+                "sliding: {slid} m vs {expected} m"
+            );
+            assert!(
+                (speed - a * t).abs() < 0.01 * a * t,
+                "sliding: speed {speed}"
+            );
+        }
+    }
 }

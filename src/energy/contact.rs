@@ -1,6 +1,7 @@
 //! Contact with static (or prescribed-motion) colliders as a barrier in the incremental
 //! potential, with the line search filtered so that no vertex ever crosses a collider.
 
+use super::friction::{LaggedPair, Smoothing};
 use super::{Energy, HessianMode, HessianTriplets};
 use nalgebra::{Matrix3, Vector3};
 
@@ -30,6 +31,8 @@ pub struct Collider {
     pub shape: Shape,
     /// constant velocity of its prescribed motion, m/s (zero for a static collider)
     pub velocity: Vector3<f64>,
+    /// Coulomb friction coefficient μ ≥ 0 (zero: frictionless)
+    pub friction: f64,
 }
 
 impl Collider {
@@ -38,6 +41,7 @@ impl Collider {
         Self {
             shape,
             velocity: Vector3::zeros(),
+            friction: 0.0,
         }
     }
 
@@ -112,8 +116,21 @@ impl Collider {
 /// which puts a vertex resting under gravity near `d ≈ 0.1 d̂`; doubled at the start of a step
 /// whenever a vertex is closer than `1e-3 d̂` (at most 1e6 times the initial value).
 ///
-/// The Hessian pattern is one diagonal block per (vertex, collider), present whether or not the
-/// pair is in contact, so the symbolic factorisation survives contact changes.
+/// Friction (colliders with `μ > 0`) is IPC's lagged smoothed Coulomb model, a dissipation
+/// potential: at the start of each step every pair closer than `d̂` fixes its normal force
+/// `λ = −b'(dⁿ)` and its tangent basis `T` at `xⁿ`, and the step adds
+///
+/// $$ D(x) = \mu \lambda f_0\big(\lVert T^\top (x - x^n - \Delta o) \rVert\big), $$
+///
+/// with `Δo` the collider's displacement over the step and `f₀` the smoothed slip norm of
+/// smoothing (`friction` module) with `ε = ε_v h`: slips below `ε_v` (the stick velocity,
+/// default 1e-3 m/s) behave as sticking, faster ones feel the full `μλ`. `D` is convex with a
+/// PSD Hessian, so the step stays a minimisation; it is reported as dissipation, not potential
+/// energy ([`Energy::dissipation`]). For rules whose unknown is not `xⁿ⁺¹` (implicit midpoint)
+/// the slip is measured on the unknown, as for [`Damping`](super::Damping).
+///
+/// The Hessian pattern is one diagonal block per vertex, present whether or not it is in
+/// contact, so the symbolic factorisation survives contact changes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Contact {
     colliders: Vec<Collider>,
@@ -124,6 +141,10 @@ pub struct Contact {
     time: f64,
     offsets: Vec<Vector3<f64>>,
     previous_offsets: Vec<Vector3<f64>>,
+    stick_velocity: f64,
+    smoothing: Smoothing,
+    /// friction pairs of this step, sorted by vertex slot
+    lagged: Vec<LaggedPair>,
 }
 
 impl Contact {
@@ -139,7 +160,29 @@ impl Contact {
             time: 0.0,
             previous_offsets: offsets.clone(),
             offsets,
+            stick_velocity: 1e-3,
+            smoothing: Smoothing { epsilon: 1e-5 },
+            lagged: Vec::new(),
         }
+    }
+
+    /// Sets the stick velocity `ε_v` (m/s) of friction's smoothing (default 1e-3 m/s).
+    pub fn with_stick_velocity(mut self, stick_velocity: f64) -> Self {
+        self.stick_velocity = stick_velocity;
+        self
+    }
+
+    /// The friction potential of this step at `x` (full positions), J.
+    fn friction(&self, x: &[f64]) -> f64 {
+        self.lagged
+            .iter()
+            .map(|f| f.energy(&Self::point(x, self.nodes[f.slot]), &self.smoothing))
+            .sum()
+    }
+
+    /// Number of (vertex, collider) pairs with friction in the current step.
+    pub fn friction_pairs(&self) -> usize {
+        self.lagged.len()
     }
 
     /// The stiffness rule above for the heaviest free vertex and gravity `g`.
@@ -202,7 +245,11 @@ impl Energy for Contact {
                 e += self.barrier(c.distance(&p, o).0).0;
             }
         }
-        e
+        e + self.friction(x)
+    }
+
+    fn dissipation(&self, x: &[f64]) -> f64 {
+        self.friction(x)
     }
 
     fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
@@ -216,10 +263,18 @@ impl Energy for Contact {
                 }
             }
         }
+        for f in &self.lagged {
+            let i = self.nodes[f.slot];
+            let g = f.gradient(&Self::point(x, i), &self.smoothing);
+            for k in 0..3 {
+                grad[3 * i + k] += g[k];
+            }
+        }
     }
 
     fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets) {
-        for &i in &self.nodes {
+        let mut lagged = self.lagged.iter().peekable();
+        for (slot, &i) in self.nodes.iter().enumerate() {
             let p = Self::point(x, i);
             let mut block = Matrix3::zeros();
             for (c, o) in self.colliders.iter().zip(&self.offsets) {
@@ -231,6 +286,9 @@ impl Energy for Contact {
                 if mode == HessianMode::Exact {
                     block += dn * db;
                 }
+            }
+            while let Some(f) = lagged.next_if(|f| f.slot == slot) {
+                block += f.hessian(&p, &self.smoothing);
             }
             out.push_block(i, i, &block);
         }
@@ -284,6 +342,35 @@ impl Energy for Contact {
         let closest = self.distances(x).fold(f64::INFINITY, f64::min);
         if closest < 1e-3 * self.dhat && self.kappa < 1e6 * self.kappa_initial {
             self.kappa *= 2.0;
+        }
+        // Friction: lag each close pair's normal force and tangent basis at xⁿ, with the
+        // colliders where they were at tⁿ.
+        self.smoothing = Smoothing {
+            epsilon: self.stick_velocity * h,
+        };
+        self.lagged.clear();
+        for (slot, &i) in self.nodes.iter().enumerate() {
+            let p = Self::point(x, i);
+            for ((c, o), po) in self
+                .colliders
+                .iter()
+                .zip(&self.offsets)
+                .zip(&self.previous_offsets)
+            {
+                if c.friction <= 0.0 {
+                    continue;
+                }
+                let (d, n, _) = c.distance(&p, po);
+                let (_, db, _) = self.barrier(d);
+                if d > 0.0 && db < 0.0 {
+                    self.lagged.push(LaggedPair {
+                        slot,
+                        mu_lambda: -c.friction * db,
+                        tangent: LaggedPair::basis(&n),
+                        origin: p + (o - po),
+                    });
+                }
+            }
         }
     }
 }

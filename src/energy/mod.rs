@@ -21,6 +21,7 @@
 mod bending;
 mod contact;
 mod damping;
+mod friction;
 mod gravity;
 mod hinge;
 mod membrane;
@@ -135,6 +136,16 @@ pub trait Energy: Send + Sync {
         false
     }
 
+    /// The part of [`Energy::energy`] that is a dissipation potential rather than stored
+    /// energy (all of it for a dissipative term, the friction part of contact), J.
+    fn dissipation(&self, x: &[f64]) -> f64 {
+        if self.is_dissipative() {
+            self.energy(x)
+        } else {
+            0.0
+        }
+    }
+
     /// Called once at the start of every time step with the current positions, velocities and
     /// step `h`, for terms with lagged quantities (friction, adaptive barrier stiffness).
     fn begin_step(&mut self, _x: &[f64], _v: &[f64], _h: f64) {}
@@ -176,12 +187,17 @@ impl EnergySet {
         &self.terms
     }
 
-    /// The stored potential energy at `x`: every term but the dissipation potentials, J.
+    /// The stored potential energy at `x`: every term without its dissipation potential, J.
     pub fn potential(&self, x: &[f64]) -> f64 {
         self.terms
             .iter()
-            .filter(|t| !t.is_dissipative())
-            .map(|t| t.energy(x))
+            .map(|t| {
+                if t.is_dissipative() {
+                    0.0
+                } else {
+                    t.energy(x) - t.dissipation(x)
+                }
+            })
             .sum()
     }
 
@@ -227,6 +243,10 @@ impl Energy for EnergySet {
 
     fn has_hessian(&self) -> bool {
         self.terms.iter().any(|t| t.has_hessian())
+    }
+
+    fn dissipation(&self, x: &[f64]) -> f64 {
+        self.terms.iter().map(|t| t.dissipation(x)).sum()
     }
 
     fn max_step_fraction(&self, x: &[f64], dx: &[f64]) -> f64 {
