@@ -883,6 +883,24 @@ impl Scene {
         Ok(e)
     }
 
+    /// A copy of the scene's contact term for measuring gaps (`None` without colliders):
+    /// call [`Energy::begin_step`] on it before each step so moving colliders move, then
+    /// [`Contact::distances`] on the new positions.
+    pub fn contact_probe(&self) -> Option<Contact> {
+        if self.colliders.is_empty() {
+            return None;
+        }
+        let free: Vec<usize> = (0..self.system.node_count())
+            .filter(|&i| !self.system.fixed[i])
+            .collect();
+        Some(Contact::new(
+            self.colliders.clone(),
+            free,
+            self.contact_distance,
+            1.0,
+        ))
+    }
+
     /// A simulation of the scene with another method, step and solver settings: the builder
     /// every study takes (`|m, h, s| scene.simulation_with(m, h, s)`).
     pub fn simulation_with(

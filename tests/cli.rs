@@ -459,3 +459,25 @@ fn out_dir_gets_a_preview_and_optionally_a_gif() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(out.join("preview.png").exists());
 }
+
+#[test]
+fn contact_runs_report_their_closest_approach() {
+    let d = dir("closest");
+    let out = d.join("ground");
+    let o = optistep(&[
+        "run",
+        "cloth-ground",
+        "--resolution",
+        "8",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("closest approach to a collider: "));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let closest = summary["closest_collider_distance"].as_f64().unwrap();
+    let dhat = summary["contact_distance"].as_f64().unwrap();
+    // The cloth lands: inside the barrier's range, never through the ground.
+    assert!(closest > 0.0 && closest < dhat, "{closest:e}");
+}

@@ -8,13 +8,6 @@ use optistep::integrator::Method;
 use optistep::scene::{builtin, Scene};
 use optistep::{Simulation, System};
 
-fn contact_of(scene: &Scene) -> Contact {
-    let free: Vec<usize> = (0..scene.system.node_count())
-        .filter(|&i| !scene.system.fixed[i])
-        .collect();
-    Contact::new(scene.colliders.clone(), free, scene.contact_distance, 1.0)
-}
-
 #[test]
 fn contact_scenes_never_penetrate() {
     for (name, resolution, steps) in [("cloth-ground", None, 90), ("cloth-sphere", Some(12), 80)] {
@@ -22,7 +15,7 @@ fn contact_scenes_never_penetrate() {
         if let Some(r) = resolution {
             scene.set_resolution(r).unwrap();
         }
-        let probe = contact_of(&scene);
+        let mut probe = scene.contact_probe().unwrap();
         let mut sim = scene.simulation().unwrap();
         let barrier = sim
             .energy()
@@ -32,6 +25,8 @@ fn contact_scenes_never_penetrate() {
             .unwrap();
         let mut closest = f64::INFINITY;
         for step in 1..=steps {
+            let system = sim.system();
+            probe.begin_step(&system.positions, &system.velocities, scene.dt);
             sim.step().unwrap_or_else(|e| panic!("{name}: {e}"));
             let x = &sim.system().positions;
             let d = probe.distances(x).fold(f64::INFINITY, f64::min);

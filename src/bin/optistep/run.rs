@@ -4,6 +4,7 @@ use crate::output::{self, AtomicFile};
 use crate::Overrides;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use optistep::energy::Energy;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -100,14 +101,27 @@ pub fn run(args: RunArgs) -> Result<()> {
         ProgressBar::hidden()
     };
 
+    // Closest approach of any free vertex to any collider over the run, m.
+    let mut probe = scene.contact_probe();
+    let mut closest = f64::INFINITY;
     let e0 = sim.total_energy();
     let start = Instant::now();
     let (mut newton, mut ls, mut numeric, mut symbolic, mut unconverged) =
         (0usize, 0usize, 0usize, 0usize, 0usize);
     let mut failure: Option<String> = None;
     for step in 1..=scene.steps {
+        if let Some(p) = probe.as_mut() {
+            let system = sim.system();
+            p.begin_step(&system.positions, &system.velocities, scene.dt);
+        }
         match sim.step() {
             Ok(s) => {
+                if let Some(p) = &probe {
+                    let gap = p
+                        .distances(&sim.system().positions)
+                        .fold(f64::INFINITY, f64::min);
+                    closest = closest.min(gap);
+                }
                 newton += s.newton_iterations;
                 ls += s.ls_evaluations;
                 numeric += s.numeric_factorizations;
@@ -199,6 +213,8 @@ pub fn run(args: RunArgs) -> Result<()> {
             "energy_initial": e0,
             "energy_final": e1,
             "energy_drift": drift,
+            "closest_collider_distance": probe.as_ref().map(|_| closest),
+            "contact_distance": probe.as_ref().map(|_| scene.contact_distance),
         });
         let mut f = AtomicFile::create(&dir.join("summary.json"))?;
         serde_json::to_writer_pretty(f.writer(), &summary).context("cannot write summary.json")?;
@@ -220,6 +236,12 @@ pub fn run(args: RunArgs) -> Result<()> {
             e1,
             drift
         );
+        if probe.is_some() {
+            println!(
+                "closest approach to a collider: {closest:.3e} m (barrier range d̂ = {:e} m)",
+                scene.contact_distance
+            );
+        }
         if let Some(dir) = &out {
             println!("wrote {}", dir.display());
         }
