@@ -54,6 +54,9 @@ pub struct ClothSpec {
     pub resolution: usize,
     /// side length, m (default 1)
     pub size: f64,
+    /// side length of the rest shape, m (default `None`: the initial mesh is at rest). Smaller
+    /// than `size` pre-stretches every spring, membrane and hinge weight; larger leaves slack.
+    pub rest_size: Option<f64>,
     /// total mass, kg, lumped equally over the vertices (default 1)
     pub mass: f64,
     /// structural spring stiffness, N/m (default 1000)
@@ -75,6 +78,7 @@ impl Default for ClothSpec {
         Self {
             resolution: 16,
             size: 1.0,
+            rest_size: None,
             mass: 1.0,
             structural: 1000.0,
             shear: 1000.0,
@@ -95,6 +99,9 @@ pub struct Cloth {
     pub springs: Vec<Spring>,
     /// two triangles per quad, counter-clockwise seen from +y (horizontal) or +z (hanging)
     pub triangles: Vec<[usize; 3]>,
+    /// the rest shape (full flat positions): the initial mesh scaled about vertex (0, 0) by
+    /// `rest_size/size`
+    pub rest: Vec<f64>,
 }
 
 impl ClothSpec {
@@ -109,7 +116,12 @@ impl ClothSpec {
                 format!("must be in [2, {MAX_RESOLUTION}], got {n}"),
             ));
         }
-        for (name, v) in [("cloth.size", self.size), ("cloth.mass", self.mass)] {
+        let rest_size = self.rest_size.unwrap_or(self.size);
+        for (name, v) in [
+            ("cloth.size", self.size),
+            ("cloth.rest_size", rest_size),
+            ("cloth.mass", self.mass),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(setting(name, format!("must be finite and > 0, got {v}")));
             }
@@ -172,11 +184,21 @@ impl ClothSpec {
                 system.add_node(p, [0.0; 3], vertex_mass, pinned[index(i, j)])?;
             }
         }
+        let scale = rest_size / self.size;
+        let rest: Vec<f64> = system
+            .positions
+            .iter()
+            .enumerate()
+            .map(|(k, &x)| o[k % 3] + scale * (x - o[k % 3]))
+            .collect();
         let mut springs = Vec::new();
         let mut add = |a: usize, b: usize, k: f64| {
             if k > 0.0 {
-                let rest = (system.position(a) - system.position(b)).norm();
-                springs.push(Spring::new(a, b, k, rest));
+                let length = (0..3)
+                    .map(|c| (rest[3 * a + c] - rest[3 * b + c]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                springs.push(Spring::new(a, b, k, length));
             }
         };
         for j in 0..n {
@@ -217,6 +239,7 @@ impl ClothSpec {
             system,
             springs,
             triangles,
+            rest,
         })
     }
 }

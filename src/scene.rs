@@ -228,6 +228,8 @@ struct RawCloth {
     origin: Option<[f64; 3]>,
     youngs_modulus: Option<f64>,
     bending_model: Option<String>,
+    rest_size: Option<f64>,
+    area_density: Option<f64>,
     poisson_ratio: Option<f64>,
     thickness: Option<f64>,
 }
@@ -255,6 +257,9 @@ pub struct Scene {
     pub springs: Vec<Spring>,
     /// triangles of a generated cloth (empty for spring networks)
     pub triangles: Vec<[usize; 3]>,
+    /// the rest shape of the cloth's membrane and hinges (full flat positions; empty for
+    /// spring networks)
+    pub rest_positions: Vec<f64>,
     /// the cloth generator, if the scene uses one
     pub cloth: Option<ClothSpec>,
     /// colliders
@@ -473,7 +478,7 @@ impl Scene {
 
         let mut membrane = None;
         let mut bending = None;
-        let (system, springs, triangles, cloth) = match (raw.cloth, raw.nodes) {
+        let (system, springs, triangles, rest_positions, cloth) = match (raw.cloth, raw.nodes) {
             (Some(_), Some(_)) => {
                 return Err(field(
                     "cloth",
@@ -539,7 +544,13 @@ impl Scene {
                     }
                 }
                 let cloth = spec.build()?;
-                (cloth.system, cloth.springs, cloth.triangles, Some(spec))
+                (
+                    cloth.system,
+                    cloth.springs,
+                    cloth.triangles,
+                    cloth.rest,
+                    Some(spec),
+                )
             }
             (None, Some(nodes)) => {
                 let mut system = System::new();
@@ -576,7 +587,7 @@ impl Scene {
                 }
                 // Validates nodes, distinctness, stiffness and rest length, naming the spring.
                 Springs::new(springs.clone(), count)?;
-                (system, springs, Vec::new(), None)
+                (system, springs, Vec::new(), Vec::new(), None)
             }
         };
         let raw_contact = raw.contact.unwrap_or_default();
@@ -628,6 +639,7 @@ impl Scene {
             system,
             springs,
             triangles,
+            rest_positions,
             cloth,
         })
     }
@@ -796,10 +808,25 @@ impl Scene {
                 ))
             }
         };
+        let size = c.size.unwrap_or(d.size);
+        let mass =
+            match (c.mass, c.area_density) {
+                (Some(_), Some(_)) => return Err(field(
+                    "cloth.area_density",
+                    "give either cloth.mass (total, kg) or cloth.area_density (kg/m²), not both",
+                )),
+                (Some(m), None) => m,
+                (None, Some(rho)) => {
+                    let rest = c.rest_size.unwrap_or(size);
+                    finite_positive("cloth.area_density", rho, "kg/m²")? * rest * rest
+                }
+                (None, None) => d.mass,
+            };
         Ok(ClothSpec {
             resolution,
-            size: c.size.unwrap_or(d.size),
-            mass: c.mass.unwrap_or(d.mass),
+            size,
+            rest_size: c.rest_size,
+            mass,
             structural: c.structural_stiffness.unwrap_or(d.structural),
             shear: c.shear_stiffness.unwrap_or(d.shear),
             bending: c.bending_stiffness.unwrap_or(d.bending),
@@ -819,6 +846,7 @@ impl Scene {
         self.system = cloth.system;
         self.springs = cloth.springs;
         self.triangles = cloth.triangles;
+        self.rest_positions = cloth.rest;
         Ok(())
     }
 
@@ -844,12 +872,12 @@ impl Scene {
         match self.bending {
             Some((BendingModel::Quadratic, kb)) => e.push(QuadraticBending::new(
                 &self.triangles,
-                &self.system.positions,
+                &self.rest_positions,
                 kb,
             )?),
             Some((BendingModel::Dihedral, kb)) => e.push(DihedralBending::new(
                 &self.triangles,
-                &self.system.positions,
+                &self.rest_positions,
                 kb,
             )?),
             None => {}
@@ -857,7 +885,7 @@ impl Scene {
         if let Some((y, nu, t)) = self.membrane {
             e.push(Membrane::new(
                 &self.triangles,
-                &self.system.positions,
+                &self.rest_positions,
                 y,
                 nu,
                 t,

@@ -1,5 +1,7 @@
 //! Cloth scenes beyond springs: the membrane cloth runs, and its fields are validated.
 
+mod common;
+
 use approx::assert_relative_eq;
 use optistep::scene::{builtin, Scene};
 
@@ -191,4 +193,84 @@ fn bending_models_agree_on_a_sheet_rolled_onto_a_cylinder() {
             max_relative = theta * theta
         );
     }
+}
+
+/// A membrane's rest shape from UVs: the same as from the 3-D rest mesh it flattens, and for a
+/// uniform pre-stretch `F = s I` exactly `A h (2μ g² + 2λ g²)` with `g = (s² − 1)/2`.
+#[test]
+fn membrane_rest_shape_from_uvs() {
+    use optistep::energy::{Energy, Membrane};
+    let n = 4;
+    let cloth = optistep::cloth::ClothSpec {
+        resolution: n,
+        ..Default::default()
+    }
+    .build()
+    .unwrap();
+    // Horizontal cloth: (x, z) are its UVs.
+    let uv: Vec<[f64; 2]> = cloth.rest.chunks(3).map(|p| [p[0], p[2]]).collect();
+    let (y, nu, h) = (1e4, 0.3, 1e-3);
+    let from_uv = Membrane::from_uv(&cloth.triangles, &uv, y, nu, h).unwrap();
+    let from_mesh = Membrane::new(&cloth.triangles, &cloth.rest, y, nu, h).unwrap();
+    let state = common::perturbed(&cloth.rest, 0.05, 3);
+    assert_relative_eq!(
+        from_uv.energy(&state),
+        from_mesh.energy(&state),
+        max_relative = 1e-12
+    );
+    let stretch = 1.1;
+    let stretched: Vec<f64> = cloth.rest.iter().map(|x| stretch * x).collect();
+    let (mu, lambda) = (y / (2.0 * (1.0 + nu)), y * nu / (1.0 - nu * nu));
+    let g = 0.5 * (stretch * stretch - 1.0);
+    let expected = 1.0 * h * (2.0 * mu * g * g + 2.0 * lambda * g * g);
+    assert_relative_eq!(from_uv.energy(&stretched), expected, max_relative = 1e-12);
+    // A UV layout smaller than the mesh: the mesh starts pre-stretched by 1/0.9.
+    let small: Vec<[f64; 2]> = uv.iter().map(|p| [0.9 * p[0], 0.9 * p[1]]).collect();
+    let pre = Membrane::from_uv(&cloth.triangles, &small, y, nu, h).unwrap();
+    let g = 0.5 * (1.0 / 0.81 - 1.0);
+    let expected = 0.81 * h * (2.0 * mu * g * g + 2.0 * lambda * g * g);
+    assert_relative_eq!(pre.energy(&cloth.rest), expected, max_relative = 1e-12);
+    // Degenerate UVs are rejected, naming the triangle.
+    let flat = vec![[0.0, 0.0]; uv.len()];
+    assert!(Membrane::from_uv(&cloth.triangles, &flat, y, nu, h)
+        .unwrap_err()
+        .to_string()
+        .contains("triangle"));
+}
+
+/// `rest_size` pre-stretches a generated cloth; `area_density` sets its mass from the rest area.
+#[test]
+fn cloth_rest_size_and_area_density() {
+    let base = builtin("stiff-cloth").unwrap();
+    let taut = base.replace("size = 1.0\n", "size = 1.0\nrest_size = 0.98\n");
+    let mut sag = Vec::new();
+    for text in [base, taut.as_str()] {
+        let mut scene = Scene::parse(text).unwrap();
+        scene.set_resolution(8).unwrap();
+        let mut sim = scene.simulation().unwrap();
+        let e0 = sim.potential_energy();
+        for _ in 0..15 {
+            sim.step().unwrap();
+        }
+        let x = &sim.system().positions;
+        sag.push(x.chunks(3).map(|p| -p[1]).fold(f64::MIN, f64::max));
+        sag.push(e0);
+    }
+    // Relaxed at the start without rest_size, stored strain energy with it...
+    assert!(sag[1].abs() < 1e-12 && sag[3] > 1.0, "{sag:?}");
+    // ...and the pre-tensioned sheet sags less.
+    assert!(sag[2] < sag[0], "{sag:?}");
+
+    let dense = base.replace("mass = 0.3\n", "area_density = 0.25\n");
+    let s = Scene::parse(&dense).unwrap();
+    assert_relative_eq!(
+        s.system.masses.iter().sum::<f64>(),
+        0.25,
+        max_relative = 1e-12
+    );
+    let both = base.replace("mass = 0.3\n", "mass = 0.3\narea_density = 0.25\n");
+    assert!(Scene::parse(&both)
+        .unwrap_err()
+        .to_string()
+        .starts_with("cloth.area_density: give either"));
 }

@@ -55,6 +55,77 @@ impl Membrane {
         poisson: f64,
         thickness: f64,
     ) -> Result<Self, ModelError> {
+        let n = rest.len() / 3;
+        let p = |i: usize| Vector3::new(rest[3 * i], rest[3 * i + 1], rest[3 * i + 2]);
+        let mut rest_edges = Vec::with_capacity(triangles.len());
+        for (index, t) in triangles.iter().enumerate() {
+            if let Some(&node) = t.iter().find(|&&v| v >= n) {
+                return Err(ModelError::NoSuchNode {
+                    element: "triangle",
+                    index,
+                    node,
+                    count: n,
+                });
+            }
+            // The rest edges in the triangle's own plane: u along the first edge.
+            let (e1, e2) = (p(t[1]) - p(t[0]), p(t[2]) - p(t[0]));
+            let normal = e1.cross(&e2);
+            let (u, v) = (e1.normalize(), normal.cross(&e1).normalize());
+            rest_edges.push(Matrix2::new(e1.dot(&u), e2.dot(&u), e1.dot(&v), e2.dot(&v)));
+        }
+        Self::from_rest_edges(triangles, &rest_edges, youngs_modulus, poisson, thickness)
+    }
+
+    /// A membrane whose rest shape is given by 2-D texture coordinates `uv[i]` (m) of each
+    /// node rather than by a 3-D mesh: the material is relaxed where the positions are an
+    /// isometric image of the UV layout and stretched where not (a pre-tensioned sheet has UVs
+    /// smaller than its positions). UV orientation does not matter.
+    ///
+    /// ```
+    /// use optistep::energy::{Energy, Membrane};
+    /// let uv = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
+    /// let m = Membrane::from_uv(&[[0, 1, 2]], &uv, 1e4, 0.0, 1e-3).unwrap();
+    /// // Positions: the same triangle stood up in the x–z plane, rotated: no strain.
+    /// assert!(m.energy(&[0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0]).abs() < 1e-12);
+    /// ```
+    pub fn from_uv(
+        triangles: &[[usize; 3]],
+        uv: &[[f64; 2]],
+        youngs_modulus: f64,
+        poisson: f64,
+        thickness: f64,
+    ) -> Result<Self, ModelError> {
+        let n = uv.len();
+        let mut rest_edges = Vec::with_capacity(triangles.len());
+        for (index, t) in triangles.iter().enumerate() {
+            if let Some(&node) = t.iter().find(|&&v| v >= n) {
+                return Err(ModelError::NoSuchNode {
+                    element: "triangle",
+                    index,
+                    node,
+                    count: n,
+                });
+            }
+            let [a, b, c] = t.map(|i| uv[i]);
+            rest_edges.push(Matrix2::new(
+                b[0] - a[0],
+                c[0] - a[0],
+                b[1] - a[1],
+                c[1] - a[1],
+            ));
+        }
+        Self::from_rest_edges(triangles, &rest_edges, youngs_modulus, poisson, thickness)
+    }
+
+    /// Validates the material and builds the elements from each triangle's rest edge matrix
+    /// `D_m` (2×2, columns the rest edges `b − a`, `c − a` in any orthonormal 2-D frame).
+    fn from_rest_edges(
+        triangles: &[[usize; 3]],
+        rest_edges: &[Matrix2<f64>],
+        youngs_modulus: f64,
+        poisson: f64,
+        thickness: f64,
+    ) -> Result<Self, ModelError> {
         let bad = |parameter: &'static str, requirement: &'static str, value: f64| {
             ModelError::Parameter {
                 element: "membrane",
@@ -73,40 +144,21 @@ impl Membrane {
         if !(thickness.is_finite() && thickness > 0.0) {
             return Err(bad("thickness", "finite and > 0 m", thickness));
         }
-        let n = rest.len() / 3;
-        let p = |i: usize| Vector3::new(rest[3 * i], rest[3 * i + 1], rest[3 * i + 2]);
         let mut elements = Vec::with_capacity(triangles.len());
-        for (index, t) in triangles.iter().enumerate() {
-            if let Some(&node) = t.iter().find(|&&v| v >= n) {
-                return Err(ModelError::NoSuchNode {
-                    element: "triangle",
-                    index,
-                    node,
-                    count: n,
-                });
-            }
-            let (e1, e2) = (p(t[1]) - p(t[0]), p(t[2]) - p(t[0]));
-            let u = e1.normalize();
-            let normal = e1.cross(&e2);
-            let area = 0.5 * normal.norm();
-            if area.is_nan() || area <= 1e-300 {
-                return Err(ModelError::Parameter {
-                    element: "triangle",
-                    index,
-                    parameter: "area",
-                    requirement: "> 0 (a degenerate rest triangle)",
-                    value: area,
-                });
-            }
-            let v = normal.cross(&e1).normalize();
-            let dm = Matrix2::new(e1.dot(&u), e2.dot(&u), e1.dot(&v), e2.dot(&v));
-            let dm_inv = dm.try_inverse().ok_or(ModelError::Parameter {
+        for (index, (t, dm)) in triangles.iter().zip(rest_edges).enumerate() {
+            let area = 0.5 * dm.determinant().abs();
+            let degenerate = ModelError::Parameter {
                 element: "triangle",
                 index,
                 parameter: "area",
                 requirement: "> 0 (a degenerate rest triangle)",
                 value: area,
-            })?;
+            };
+            // Relative to the edge lengths, so the test is scale-free.
+            if area.is_nan() || area <= 1e-12 * dm.norm_squared() {
+                return Err(degenerate);
+            }
+            let dm_inv = dm.try_inverse().ok_or(degenerate)?;
             elements.push(Element {
                 nodes: *t,
                 dm_inv,
