@@ -859,15 +859,29 @@ impl Scene {
                 self.system.node_count(),
             )?);
         }
+        let membrane = match self.membrane {
+            Some((y, nu, t)) => Some(Membrane::new(
+                &self.triangles,
+                &self.rest_positions,
+                y,
+                nu,
+                t,
+            )?),
+            None => None,
+        };
         if self.damping.0 > 0.0 || self.damping.1 > 0.0 {
-            e.push(Damping::new(
+            let mut damping = Damping::new(
                 self.damping.0,
                 self.damping.1,
                 &self.system.masses,
                 &self.springs,
                 &self.system.positions,
                 self.dt,
-            ));
+            );
+            if let Some(m) = &membrane {
+                damping = damping.with_membrane(m);
+            }
+            e.push(damping);
         }
         match self.bending {
             Some((BendingModel::Quadratic, kb)) => e.push(QuadraticBending::new(
@@ -882,14 +896,8 @@ impl Scene {
             )?),
             None => {}
         }
-        if let Some((y, nu, t)) = self.membrane {
-            e.push(Membrane::new(
-                &self.triangles,
-                &self.rest_positions,
-                y,
-                nu,
-                t,
-            )?);
+        if let Some(m) = membrane {
+            e.push(m);
         }
         if self.gravity.iter().any(|g| g.abs() > 0.0) {
             e.push(Gravity::new(self.gravity, &self.system.masses));

@@ -274,3 +274,52 @@ fn cloth_rest_size_and_area_density() {
         .to_string()
         .starts_with("cloth.area_density: give either"));
 }
+
+/// Stiffness-proportional damping of a membrane's strain rate: finite differences, the
+/// closed form for a uniform expansion `Δx = ε x` of the rest sheet, `D = (β/h) A t (2μ + 2λ) ε²`,
+/// and no damping of an (infinitesimal) rotation, even about a stretched state.
+#[test]
+fn membrane_strain_rate_damping() {
+    use optistep::derivative_check::check_energy;
+    use optistep::energy::{Damping, Energy, Membrane};
+    let cloth = optistep::cloth::ClothSpec {
+        resolution: 3,
+        ..Default::default()
+    }
+    .build()
+    .unwrap();
+    let (y, nu, t, beta, h) = (1e4, 0.3, 1e-3, 0.02, 0.01);
+    let m = Membrane::new(&cloth.triangles, &cloth.rest, y, nu, t).unwrap();
+    let masses = vec![0.1; 9];
+    let rest = &cloth.rest;
+    let d = Damping::new(0.0, beta, &masses, &[], rest, h).with_membrane(&m);
+    let eps = 1e-3;
+    let expanded: Vec<f64> = rest.iter().map(|x| (1.0 + eps) * x).collect();
+    let (mu, lambda) = (y / (2.0 * (1.0 + nu)), y * nu / (1.0 - nu * nu));
+    let expected = beta / h * t * (2.0 * mu + 2.0 * lambda) * eps * eps;
+    assert_relative_eq!(d.energy(&expanded), expected, max_relative = 1e-12);
+
+    let stretched: Vec<f64> = common::perturbed(rest, 0.1, 11);
+    let mut d = Damping::new(0.0, beta, &masses, &[], &stretched, h).with_membrane(&m);
+    d.begin_step(&stretched, &[0.0; 27], h);
+    let x = common::perturbed(&stretched, 0.01, 12);
+    let r = check_energy(&d, &x);
+    assert!(
+        r.gradient_error < 1e-6 && r.hessian_error < 1e-6 && r.projected_min_eigenvalue >= -1e-12,
+        "{r:?}"
+    );
+    // δx = ω × x: ΔF = [ω]× Fⁿ, so S = sym(Fⁿᵀ [ω]× Fⁿ) = 0 exactly.
+    let omega = nalgebra::Vector3::new(0.3, -0.2, 0.5) * 1e-4;
+    let rotated: Vec<f64> = stretched
+        .chunks(3)
+        .flat_map(|p| {
+            let q = nalgebra::Vector3::new(p[0], p[1], p[2]);
+            let r = q + omega.cross(&q);
+            [r.x, r.y, r.z]
+        })
+        .collect();
+    let stretching: Vec<f64> = stretched.iter().map(|x| (1.0 + 1e-4) * x).collect();
+    // Exactly zero but for round-off; a stretch of the same size costs ~1e-7 J.
+    assert!(d.energy(&stretching) > 1e-8);
+    assert!(d.energy(&rotated) < 1e-12 * d.energy(&stretching));
+}

@@ -1,7 +1,8 @@
 //! Damping as a dissipation potential, so the step stays a minimisation.
 
-use super::{Energy, HessianMode, HessianTriplets, Spring};
-use nalgebra::{Matrix3, Vector3};
+use super::membrane::Matrix9;
+use super::{Energy, HessianMode, HessianTriplets, Membrane, Spring};
+use nalgebra::{Matrix3, SVector, Vector3};
 
 /// Rayleigh-type damping written as a potential in the step's unknown,
 ///
@@ -10,8 +11,12 @@ use nalgebra::{Matrix3, Vector3};
 ///
 /// with `Δx = x − xⁿ`, `xⁿ` the positions at the start of the step and `u_s` the unit direction
 /// of spring `s` there: mass-proportional drag `α` (1/s) and stiffness-proportional damping `β`
-/// (s) of each spring's stretch rate. Its gradient `α M Δx/h + …` is the damping force at the
-/// velocity `Δx/h`; its Hessian is constant within a step and PSD. For rules whose unknown is
+/// (s) of each spring's stretch rate. With a membrane ([`Damping::with_membrane`]) `β` also
+/// damps its strain rate: each triangle adds `β/(2h) Δxᵀ K_t Δx` with `K_t` its strain
+/// stiffness at `xⁿ` (the StVK Hessian without the stress term,
+/// `A h Bᵀ ∂²ψ/∂S² B` for `S = sym(Fⁿᵀ ΔF)`), so a rigid motion is never damped. The
+/// gradient `α M Δx/h + …` is the damping force at the velocity `Δx/h`; the Hessian is
+/// constant within a step and PSD. For rules whose unknown is
 /// `y = xⁿ + γ(xⁿ⁺¹ − xⁿ)` (implicit midpoint: γ = ½) the force acts on `y`, i.e. with
 /// coefficients scaled by γ. Explicit rules evaluate forces at `xⁿ`, where this force is zero:
 /// they are undamped.
@@ -23,6 +28,9 @@ pub struct Damping {
     springs: Vec<Spring>,
     start: Vec<f64>,
     directions: Vec<Vector3<f64>>,
+    membrane: Option<Membrane>,
+    /// β/h K_t per triangle, at the start of the step
+    membrane_blocks: Vec<([usize; 3], Matrix9)>,
     h: f64,
 }
 
@@ -48,10 +56,29 @@ impl Damping {
             },
             start: Vec::new(),
             directions: Vec::new(),
+            membrane: None,
+            membrane_blocks: Vec::new(),
             h,
         };
         d.begin_step(start, &[], h);
         d
+    }
+
+    /// Adds stiffness-proportional damping of `membrane`'s strain rate (with the same `β`).
+    pub fn with_membrane(mut self, membrane: &Membrane) -> Self {
+        if self.beta > 0.0 {
+            self.membrane = Some(membrane.clone());
+            let (start, h) = (self.start.clone(), self.h);
+            self.begin_step(&start, &[], h);
+        }
+        self
+    }
+
+    fn triangle_delta(&self, x: &[f64], nodes: &[usize; 3]) -> SVector<f64, 9> {
+        SVector::from_fn(|k, _| {
+            let i = 3 * nodes[k / 3] + k % 3;
+            x[i] - self.start[i]
+        })
     }
 
     fn delta(&self, x: &[f64], s: &Spring) -> Vector3<f64> {
@@ -82,7 +109,15 @@ impl Energy for Damping {
             .zip(&self.directions)
             .map(|(s, u)| s.stiffness * u.dot(&self.delta(x, s)).powi(2))
             .sum();
-        0.5 / self.h * (self.alpha * drag + self.beta * dash)
+        let strain: f64 = self
+            .membrane_blocks
+            .iter()
+            .map(|(nodes, k)| {
+                let d = self.triangle_delta(x, nodes);
+                d.dot(&(k * d))
+            })
+            .sum();
+        0.5 / self.h * (self.alpha * drag + self.beta * dash) + 0.5 * strain
     }
 
     fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
@@ -98,6 +133,14 @@ impl Energy for Damping {
                 grad[3 * s.b + c] -= f[c];
             }
         }
+        for (nodes, k) in &self.membrane_blocks {
+            let f = k * self.triangle_delta(x, nodes);
+            for (p, &n) in nodes.iter().enumerate() {
+                for c in 0..3 {
+                    grad[3 * n + c] += f[3 * p + c];
+                }
+            }
+        }
     }
 
     fn add_hessian(&self, _x: &[f64], _mode: HessianMode, out: &mut HessianTriplets) {
@@ -109,6 +152,14 @@ impl Energy for Damping {
             out.push_block(s.a, s.a, &k);
             out.push_block(s.b, s.b, &k);
             out.push_block_pair(s.a, s.b, &(-k));
+        }
+        for (nodes, k) in &self.membrane_blocks {
+            for (p, &np) in nodes.iter().enumerate() {
+                for (q, &nq) in nodes.iter().enumerate() {
+                    let block: Matrix3<f64> = k.fixed_view::<3, 3>(3 * p, 3 * q).into_owned();
+                    out.push_block(np, nq, &block);
+                }
+            }
         }
     }
 
@@ -132,5 +183,16 @@ impl Energy for Damping {
                 }
             })
             .collect();
+        self.membrane_blocks = match &self.membrane {
+            Some(m) => {
+                let scale = self.beta / h;
+                let mut blocks = m.strain_stiffness(x);
+                for (_, k) in &mut blocks {
+                    *k *= scale;
+                }
+                blocks
+            }
+            None => Vec::new(),
+        };
     }
 }

@@ -7,7 +7,7 @@ use nalgebra::{Matrix2, Matrix3, SMatrix, Vector3};
 
 type Matrix3x2 = SMatrix<f64, 3, 2>;
 type Matrix6 = SMatrix<f64, 6, 6>;
-type Matrix9 = SMatrix<f64, 9, 9>;
+pub(crate) type Matrix9 = SMatrix<f64, 9, 9>;
 type Matrix6x9 = SMatrix<f64, 6, 9>;
 
 /// One triangle: its vertices, the inverse of its rest edge matrix and its rest area.
@@ -200,6 +200,39 @@ impl Membrane {
             }
         }
         b
+    }
+}
+
+impl Membrane {
+    /// The strain-rate (Gauss–Newton) stiffness of each element at `x`: the 9×9 matrix
+    /// `A h Bᵀ K B` of the quadratic form `A h ψ(S)`, `S = sym(Fᵀ δF)` the Green strain
+    /// change to first order in a displacement `δx` (`δF = B δx`), `ψ(S) = μ tr S² + λ/2 (tr S)²`.
+    /// PSD; it is the membrane's Hessian without the stress (geometric) term. Used for
+    /// stiffness-proportional damping.
+    pub(crate) fn strain_stiffness(&self, x: &[f64]) -> Vec<([usize; 3], Matrix9)> {
+        self.elements
+            .iter()
+            .map(|e| {
+                let f = self.deformation(e, x);
+                // K: δF ↦ ∂ψ/∂δF = F (2μ S + λ tr S I), S = sym(Fᵀ δF), per basis direction.
+                let mut kf = Matrix6::zeros();
+                for col in 0..6 {
+                    let mut df = Matrix3x2::zeros();
+                    df[(col % 3, col / 3)] = 1.0;
+                    let ds = (f.transpose() * df + df.transpose() * f) * 0.5;
+                    let p = f
+                        * (ds * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * ds.trace()));
+                    for j in 0..2 {
+                        for i in 0..3 {
+                            kf[(3 * j + i, col)] = p[(i, j)];
+                        }
+                    }
+                }
+                let b = Self::dfdx(e);
+                let k: Matrix9 = b.transpose() * kf * b * (e.area * self.thickness);
+                (e.nodes, (k + k.transpose()) * 0.5)
+            })
+            .collect()
     }
 }
 
