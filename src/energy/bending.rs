@@ -182,7 +182,7 @@ impl DihedralBending {
             let [x0, x1, x2, x3] = nodes.map(p);
             let e = x1 - x0;
             let area = 0.5 * (e.cross(&(x2 - x0)).norm() + e.cross(&(x3 - x0)).norm());
-            let angle = DihedralAngle::of(rest, &nodes, false).ok_or(ModelError::Parameter {
+            let angle = DihedralAngle::angle(rest, &nodes).ok_or(ModelError::Parameter {
                 element: "hinge",
                 index,
                 parameter: "area",
@@ -191,7 +191,7 @@ impl DihedralBending {
             })?;
             out.push(Hinge {
                 nodes,
-                rest_angle: angle.angle,
+                rest_angle: angle,
                 weight: stiffness * 3.0 * e.norm_squared() / area,
             });
         }
@@ -212,7 +212,7 @@ impl DihedralBending {
     pub fn angles<'a>(&'a self, x: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
         self.hinges
             .iter()
-            .map(move |h| DihedralAngle::of(x, &h.nodes, false).map_or(f64::NAN, |a| a.angle))
+            .map(move |h| DihedralAngle::angle(x, &h.nodes).unwrap_or(f64::NAN))
     }
 }
 
@@ -225,8 +225,8 @@ impl Energy for DihedralBending {
         self.hinges
             .iter()
             .filter_map(|h| {
-                let a = DihedralAngle::of(x, &h.nodes, false)?;
-                Some(0.5 * h.weight * angle_difference(a.angle, h.rest_angle).powi(2))
+                let a = DihedralAngle::angle(x, &h.nodes)?;
+                Some(0.5 * h.weight * angle_difference(a, h.rest_angle).powi(2))
             })
             .sum()
     }

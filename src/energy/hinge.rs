@@ -102,9 +102,20 @@ pub(crate) struct DihedralAngle {
     pub hessian: Matrix12,
 }
 
-impl DihedralAngle {
-    /// The angle of hinge `nodes` at positions `x` (full), with its Hessian if `hessian`.
-    pub fn of(x: &[f64], nodes: &[usize; 4], hessian: bool) -> Option<Self> {
+/// The positions, edge, normals and angle of a hinge.
+struct Geometry {
+    x: [Vector3<f64>; 4],
+    e: Vector3<f64>,
+    len: f64,
+    n1: Vector3<f64>,
+    n2: Vector3<f64>,
+    s1: f64,
+    s2: f64,
+    angle: f64,
+}
+
+impl Geometry {
+    fn of(x: &[f64], nodes: &[usize; 4]) -> Option<Self> {
         let [x0, x1, x2, x3] = nodes.map(|n| point(x, n));
         let e = x1 - x0;
         let len = e.norm();
@@ -116,11 +127,39 @@ impl DihedralAngle {
         if !(len > 0.0 && s1 > 1e-24 * scale && s2 > 1e-24 * scale) {
             return None;
         }
-        let eh = e / len;
-        let sin = n1.cross(&n2).dot(&eh);
-        let cos = n1.dot(&n2);
-        let angle = sin.atan2(cos);
+        let angle = n1.cross(&n2).dot(&e).atan2(n1.dot(&n2) * len);
+        Some(Self {
+            x: [x0, x1, x2, x3],
+            e,
+            len,
+            n1,
+            n2,
+            s1,
+            s2,
+            angle,
+        })
+    }
+}
 
+impl DihedralAngle {
+    /// The angle of hinge `nodes` at positions `x` (full) alone, without derivatives.
+    pub fn angle(x: &[f64], nodes: &[usize; 4]) -> Option<f64> {
+        Geometry::of(x, nodes).map(|g| g.angle)
+    }
+
+    /// The angle of hinge `nodes` at positions `x` (full), with its Hessian if `hessian`.
+    pub fn of(x: &[f64], nodes: &[usize; 4], hessian: bool) -> Option<Self> {
+        let Geometry {
+            x: [x0, x1, x2, x3],
+            e,
+            len,
+            n1,
+            n2,
+            s1,
+            s2,
+            angle,
+        } = Geometry::of(x, nodes)?;
+        let eh = e / len;
         let (q1, q2) = (n1 / s1, n2 / s2);
         let a0 = (x2 - x1).dot(&eh);
         let b0 = (x3 - x1).dot(&eh);
