@@ -163,6 +163,7 @@ struct RawCollider {
     radius: Option<f64>,
     friction: Option<f64>,
     velocity: Option<[f64; 3]>,
+    path: Option<Vec<[f64; 4]>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -335,7 +336,7 @@ fn check_outside(system: &System, colliders: &[Collider], cloth: bool) -> Result
         .filter(|&i| !system.fixed[i])
         .collect();
     for (j, c) in colliders.iter().enumerate() {
-        let probe = Contact::new(vec![*c], free.clone(), 1.0, 1.0);
+        let probe = Contact::new(vec![c.clone()], free.clone(), 1.0, 1.0);
         let inside = probe
             .distances(&system.positions)
             .enumerate()
@@ -692,10 +693,37 @@ impl Scene {
             Some(v) => vector("velocity", Some(v))?,
             None => Vector3::zeros(),
         };
+        let mut path = Vec::new();
+        if let Some(keys) = c.path {
+            if c.velocity.is_some() {
+                return Err(field(key("path"), "give either velocity or path, not both"));
+            }
+            if keys.is_empty() {
+                return Err(field(
+                    key("path"),
+                    "needs at least one [t, dx, dy, dz] keyframe",
+                ));
+            }
+            for (k, [t, dx, dy, dz]) in keys.into_iter().enumerate() {
+                if ![t, dx, dy, dz].iter().all(|v| v.is_finite()) {
+                    return Err(field(format!("{}[{k}]", key("path")), "must be finite"));
+                }
+                if let Some(&(previous, _)) = path.last() {
+                    if t <= previous {
+                        return Err(field(
+                            format!("{}[{k}]", key("path")),
+                            format!("times must increase, got {t} after {previous}"),
+                        ));
+                    }
+                }
+                path.push((t, Vector3::new(dx, dy, dz)));
+            }
+        }
         Ok(Collider {
             shape,
             velocity,
             friction,
+            path,
         })
     }
 

@@ -155,6 +155,7 @@ fn a_rising_plane_pushes_a_node_up_without_passing_it() {
         },
         velocity: Vector3::new(0.0, 0.5, 0.0),
         friction: 0.0,
+        path: Vec::new(),
     };
     let mut energy = EnergySet::new();
     energy.push(Gravity::new(g, &system.masses));
@@ -311,4 +312,62 @@ fn a_node_on_an_incline_sticks_below_the_friction_angle_and_slides_above() {
             );
         }
     }
+}
+
+/// A keyframed path: the ground rises 0.2 m in 0.4 s, holds, then drops away at 6 m/s; a node
+/// resting on it is carried up, never passed, tossed 1.3 cm when the ground stops (v²/2g at
+/// 0.5 m/s), settles back on it, then falls freely once the ground drops faster than it can.
+#[test]
+fn a_keyframed_ground_lifts_a_node_and_lets_it_fall() {
+    let text = r#"
+[integrator]
+dt = 0.01
+steps = 80
+[[nodes]]
+position = [0.0, 0.0005, 0.0]
+mass = 0.1
+[[colliders]]
+kind = "plane"
+point = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+path = [[0.0, 0.0, 0.0, 0.0], [0.4, 0.0, 0.2, 0.0], [0.6, 0.0, 0.2, 0.0], [0.8, 0.0, -1.0, 0.0]]
+"#;
+    let scene = Scene::parse(text).unwrap();
+    let ground = scene.colliders[0].clone();
+    let mut sim = scene.simulation().unwrap();
+    let dhat = scene.contact_distance;
+    for step in 1..=80 {
+        sim.step().unwrap();
+        let t = step as f64 * 0.01;
+        let gap = sim.system().positions[1] - ground.offset(t).y;
+        assert!(gap > 0.0, "step {step}: {gap:e} m behind the ground");
+        if (0.52..=0.6).contains(&t) {
+            // Held at 0.2 m and landed again (flight time 2v/g = 0.1 s): inside the barrier.
+            assert!(gap < dhat, "t = {t}: gap {gap:e}");
+        }
+    }
+    // Free fall from rest at 0.2 m for the last 20 steps: backward Euler gives
+    // y = y₀ − g h² N(N+1)/2.
+    let y = sim.system().positions[1];
+    let expected = 0.2 - 9.81 * 0.01 * 0.01 * 210.0;
+    assert!((y - expected).abs() < 2e-3, "{y} vs {expected}");
+    let err = |path: &str| {
+        Scene::parse(&text.replace(
+            "path = [[0.0, 0.0, 0.0, 0.0], [0.4, 0.0, 0.2, 0.0], [0.6, 0.0, 0.2, 0.0], [0.8, 0.0, -1.0, 0.0]]",
+            path,
+        ))
+        .unwrap_err()
+        .to_string()
+    };
+    assert_eq!(
+        err("path = [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]"),
+        "colliders[0].path[1]: times must increase, got 0 after 0"
+    );
+    assert_eq!(
+        err("path = [[0.0, 0.0, 0.0, 0.0]]\nvelocity = [0.0, 1.0, 0.0]"),
+        "colliders[0].path: give either velocity or path, not both"
+    );
+    assert!(
+        err("path = [[0.0, 0.0, 0.5, 0.0]]").starts_with("colliders[0]: nodes[0] starts inside")
+    );
 }

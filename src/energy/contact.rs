@@ -24,13 +24,17 @@ pub enum Shape {
     },
 }
 
-/// A collider and its prescribed motion.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// A collider and its prescribed motion: at time `t` the shape is translated by
+/// `velocity · t` plus the keyframed `path` displacement at `t`.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Collider {
-    /// its shape at t = 0
+    /// its shape as declared
     pub shape: Shape,
     /// constant velocity of its prescribed motion, m/s (zero for a static collider)
     pub velocity: Vector3<f64>,
+    /// keyframes `(tₖ, displacement at tₖ)` (s, m) with increasing times, linear in between
+    /// and held before the first and after the last; empty for none
+    pub path: Vec<(f64, Vector3<f64>)>,
     /// Coulomb friction coefficient μ ≥ 0 (zero: frictionless)
     pub friction: f64,
 }
@@ -42,7 +46,32 @@ impl Collider {
             shape,
             velocity: Vector3::zeros(),
             friction: 0.0,
+            path: Vec::new(),
         }
+    }
+
+    /// The translation of the shape at time `t` (s), m.
+    ///
+    /// ```
+    /// use nalgebra::Vector3;
+    /// use optistep::energy::{Collider, Shape};
+    /// let mut c = Collider::fixed(Shape::Sphere { center: Vector3::zeros(), radius: 1.0 });
+    /// c.path = vec![(0.0, Vector3::zeros()), (1.0, Vector3::new(0.0, 0.5, 0.0))];
+    /// assert_eq!(c.offset(0.5), Vector3::new(0.0, 0.25, 0.0));
+    /// assert_eq!(c.offset(2.0), Vector3::new(0.0, 0.5, 0.0));
+    /// ```
+    pub fn offset(&self, t: f64) -> Vector3<f64> {
+        let keyed = match self.path.as_slice() {
+            [] => Vector3::zeros(),
+            [(t0, first), ..] if t <= *t0 => *first,
+            [.., (tn, last)] if t >= *tn => *last,
+            keys => {
+                let k = keys.partition_point(|(tk, _)| *tk <= t);
+                let ((ta, a), (tb, b)) = (keys[k - 1], keys[k]);
+                a + (b - a) * ((t - ta) / (tb - ta))
+            }
+        };
+        self.velocity * t + keyed
     }
 
     /// Signed distance of `x` with the collider moved by `offset`, its gradient and Hessian.
@@ -150,7 +179,7 @@ pub struct Contact {
 impl Contact {
     /// Contact of the given `nodes` (the free ones) with `colliders` within distance `dhat` (m).
     pub fn new(colliders: Vec<Collider>, nodes: Vec<usize>, dhat: f64, kappa: f64) -> Self {
-        let offsets = vec![Vector3::zeros(); colliders.len()];
+        let offsets = colliders.iter().map(|c| c.offset(0.0)).collect::<Vec<_>>();
         Self {
             colliders,
             nodes,
@@ -337,7 +366,7 @@ impl Energy for Contact {
         self.time += h;
         self.previous_offsets.clone_from(&self.offsets);
         for (o, c) in self.offsets.iter_mut().zip(&self.colliders) {
-            *o = c.velocity * self.time;
+            *o = c.offset(self.time);
         }
         let closest = self.distances(x).fold(f64::INFINITY, f64::min);
         if closest < 1e-3 * self.dhat && self.kappa < 1e6 * self.kappa_initial {

@@ -80,7 +80,7 @@ fn collider_faces(
     ground: &mut Vec<[Vector3<f64>; 4]>,
 ) {
     for c in colliders {
-        let offset = c.velocity * time;
+        let offset = c.offset(time);
         match c.shape {
             Shape::Plane { point, normal } => {
                 let a = if normal.x.abs() < 0.9 {
