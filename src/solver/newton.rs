@@ -24,6 +24,9 @@ const MU_FIRST: f64 = 1e-8;
 const ADAPTIVE_MU_CAP: f64 = 1e-2;
 /// Largest relative regularisation before falling back to the gradient direction.
 const MU_LAST: f64 = 1e4;
+/// Largest stretch of a shifted Newton direction to the model's minimiser along it (used when
+/// there is no previous step to combine it with).
+const MAX_STRETCH: f64 = 100.0;
 
 /// What Newton keeps between steps: the Hessian pattern, its symbolic factorisation and the
 /// buffers of the numeric one. Valid for as long as the energy terms' topology holds; a change
@@ -38,6 +41,8 @@ pub struct NewtonCache {
     last_mu: f64,
     /// whether the last regularised solve had to climb above its starting μ
     climbed: bool,
+    /// whether the last direction came from a shifted matrix `H + μM`, μ > 0
+    shifted: bool,
 }
 
 impl NewtonCache {
@@ -194,6 +199,7 @@ impl NewtonCache {
                 if slope < 0.0 && slope.is_finite() {
                     self.climbed = mu > start;
                     self.last_mu = mu;
+                    self.shifted = mu > 0.0;
                     found = Some(DVector::from_column_slice(&self.rhs));
                     break;
                 }
@@ -209,6 +215,68 @@ impl NewtonCache {
         found
     }
 
+    /// `H v` with the stored (unshifted) Hessian, `None` before the first assembly.
+    fn hessian_times(&self, v: &DVector<f64>) -> Option<DVector<f64>> {
+        let pattern = self.pattern.as_ref()?;
+        let mut out = DVector::zeros(pattern.n);
+        for col in 0..pattern.n {
+            for k in pattern.col_ptr[col]..pattern.col_ptr[col + 1] {
+                let (row, h) = (pattern.row_idx[k], self.values[k]);
+                out[row] += h * v[col];
+                if row != col {
+                    out[col] += h * v[row];
+                }
+            }
+        }
+        Some(out)
+    }
+
+    /// Improves a direction `d` from a shifted solve `(H + μM) d = −∇g` by minimising the
+    /// quadratic model `∇gᵀp + ½ pᵀHp` of the unshifted Hessian over `p ∈ span{d, s}`, `s` the
+    /// previous iteration's step (or over `p = αd` without one). Returns `d` unchanged when
+    /// the direction was not shifted (then `d` is the model's minimiser already) or the model
+    /// is not convex on the subspace.
+    ///
+    /// Why: a shift damps the Newton step most along the flattest modes, which on nearly
+    /// singular minima (buckled cloth) are exactly the ones left to converge; every iteration
+    /// then takes a full but too-short step and converges linearly at rate `μ/(λ + μ)`. With
+    /// `H + μM` as a preconditioner, the two-term recurrence is preconditioned conjugate
+    /// gradients on the model, which resolves a few flat modes in a few iterations.
+    pub(crate) fn subspace_direction(
+        &self,
+        grad: &DVector<f64>,
+        d: DVector<f64>,
+        previous: Option<&DVector<f64>>,
+    ) -> DVector<f64> {
+        if !self.shifted {
+            return d;
+        }
+        let Some(hd) = self.hessian_times(&d) else {
+            return d;
+        };
+        let (dhd, gd) = (d.dot(&hd), grad.dot(&d));
+        if let Some(s) = previous.filter(|s| s.len() == d.len()) {
+            if let Some(hs) = self.hessian_times(s) {
+                let (shs, dhs, gs) = (s.dot(&hs), d.dot(&hs), grad.dot(s));
+                let det = dhd * shs - dhs * dhs;
+                // Convex on the plane, and not degenerate (d and s not parallel).
+                if dhd > 0.0 && det > 1e-12 * dhd * shs {
+                    let a = (-gd * shs + gs * dhs) / det;
+                    let b = (-gs * dhd + gd * dhs) / det;
+                    let p = &d * a + s * b;
+                    if grad.dot(&p) < 0.0 && p.iter().all(|v| v.is_finite()) {
+                        return p;
+                    }
+                }
+            }
+        }
+        if dhd > 0.0 && gd < 0.0 {
+            let alpha = (-gd / dhd).clamp(1.0, MAX_STRETCH);
+            return d * alpha;
+        }
+        d
+    }
+
     /// [`NewtonCache::regularised_direction`] up to the largest μ, then the mass-scaled
     /// gradient direction `−c h² M⁻¹ ∇g`: always a descent direction.
     pub(crate) fn direction(
@@ -222,6 +290,7 @@ impl NewtonCache {
         }
         stats.gradient_fallbacks += 1;
         self.last_mu = MU_LAST;
+        self.shifted = false;
         DVector::from_iterator(
             grad.len(),
             grad.iter().zip(ip.inertia()).map(|(g, w)| -g / w),
@@ -244,6 +313,8 @@ pub struct Newton<'c> {
     step_converged: bool,
     outcome: Option<Result<Criterion, String>>,
     start: Instant,
+    /// the last accepted displacement `y_{k+1} − y_k`
+    previous_step: Option<DVector<f64>>,
 }
 
 impl<'c> Newton<'c> {
@@ -266,6 +337,7 @@ impl<'c> Newton<'c> {
             step_converged: false,
             outcome: None,
             start: Instant::now(),
+            previous_step: None,
         }
     }
 
@@ -398,6 +470,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             _ => self.cache.direction(ip, &grad, &mut self.stats),
         };
         self.stats.newton_iterations += 1;
+        let d = self
+            .cache
+            .subspace_direction(&grad, d, self.previous_step.as_ref());
 
         let dnorm = d.amax();
         let residual = dnorm * self.position_scale / self.h;
@@ -445,6 +520,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         elapsed: self.start.elapsed().as_secs_f64(),
                     });
                 }
+                self.previous_step = Some(&y_new - &y);
                 self.gradient = gradient;
                 if self.step_converged {
                     self.outcome = Some(Ok(Criterion::Step));
@@ -473,5 +549,65 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             }
             None => TerminationStatus::NotTerminated,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cache holding the 3×3 SPD matrix `A` (lower CSC) as its assembled Hessian.
+    fn cache_with(a: [[f64; 3]; 3]) -> NewtonCache {
+        let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
+        for (col, _) in a.iter().enumerate() {
+            for (row, a_row) in a.iter().enumerate().skip(col) {
+                row_idx.push(row);
+                values.push(a_row[col]);
+            }
+            col_ptr.push(row_idx.len());
+        }
+        NewtonCache {
+            pattern: Some(HessianPattern {
+                n: 3,
+                col_ptr,
+                row_idx,
+                slots: Vec::new(),
+                diagonal: Vec::new(),
+            }),
+            values,
+            shifted: true,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn subspace_step_minimises_the_model_on_its_plane() {
+        let a = [[4.0, 1.0, 0.0], [1.0, 3.0, 0.5], [0.0, 0.5, 0.01]];
+        let cache = cache_with(a);
+        let av = |v: &DVector<f64>| cache.hessian_times(v).unwrap();
+        let g = DVector::from_vec(vec![1.0, -2.0, 0.3]);
+        // The shifted direction (A + μI)⁻¹(−g) with μ = 1, damped most along the flat third axis.
+        let shifted = nalgebra::Matrix3::new(5.0, 1.0, 0.0, 1.0, 4.0, 0.5, 0.0, 0.5, 1.01);
+        let d = DVector::from_column_slice(
+            (shifted.try_inverse().unwrap() * -nalgebra::Vector3::new(1.0, -2.0, 0.3)).as_slice(),
+        );
+        let s = DVector::from_vec(vec![0.1, 0.2, -0.7]);
+        let p = cache.subspace_direction(&g, d.clone(), Some(&s));
+        // Stationary on span{d, s}: the model gradient g + A p is orthogonal to both.
+        let r = &g + av(&p);
+        assert!(r.dot(&d).abs() < 1e-12 && r.dot(&s).abs() < 1e-12, "{r}");
+        // And it is a better model step than the shifted one.
+        let model = |p: &DVector<f64>| g.dot(p) + 0.5 * p.dot(&av(p));
+        assert!(model(&p) < model(&d));
+        // Without a previous step: the exact line minimiser along d, α = −gᵀd / dᵀAd > 1.
+        let q = cache.subspace_direction(&g, d.clone(), None);
+        let alpha = -g.dot(&d) / d.dot(&av(&d));
+        assert!(alpha > 1.0 && (&q - &d * alpha).amax() < 1e-14);
+        // An unshifted direction is left alone.
+        let plain = NewtonCache {
+            shifted: false,
+            ..cache_with(a)
+        };
+        assert_eq!(plain.subspace_direction(&g, d.clone(), Some(&s)), d);
     }
 }
