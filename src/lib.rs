@@ -10,11 +10,12 @@
 //! (faer) whose symbolic analysis is reused across iterations and steps.
 //!
 //! - [`model`]: nodes, masses, pins and the free-DOF numbering;
-//! - [`energy`]: the [`energy::Energy`] trait and its terms;
+//! - [`energy`]: the [`energy::Energy`] trait and its terms (springs, membranes, bending,
+//!   damping, gravity, contact with friction);
 //! - [`integrator`]: the rules, each only `c`, `ŷ` and a rebuild;
 //! - [`solver`]: the minimiser and its statistics;
 //! - [`Simulation`]: all of it, one step at a time;
-//! - [`cloth`]: a generated spring cloth;
+//! - [`cloth`]: a generated cloth: vertices, springs, triangles and its rest shape;
 //! - [`derivative_check`]: finite-difference checks for energy terms;
 //! - `scene` (feature `scene`): TOML scene files and the built-in scenes;
 //! - [`study`]: work–precision, order, line-search, tolerance and stability studies;

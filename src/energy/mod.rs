@@ -12,7 +12,8 @@
 //! - [`DihedralBending`]: discrete-shell bending on the dihedral angle of each interior edge;
 //! - [`QuadraticBending`]: the isometric bending model, constant Hessian;
 //! - [`Damping`]: mass- and stiffness-proportional damping as a dissipation potential;
-//! - [`Contact`]: IPC's log barrier against planes and spheres, with a CCD step filter;
+//! - [`Contact`]: IPC's log barrier against planes and spheres (static or moving), with a CCD
+//!   step filter and lagged smoothed Coulomb friction;
 //! - [`EnergySet`]: a sum of terms, itself an energy.
 //!
 //! Users add their own terms by implementing [`Energy`]; `optistep::derivative_check` verifies
