@@ -948,7 +948,7 @@ impl Scene {
     }
 
     /// A copy of the scene's contact term for measuring gaps (`None` without colliders):
-    /// call [`Energy::begin_step`] on it before each step so moving colliders move, then
+    /// call [`crate::energy::Energy::begin_step`] on it before each step so moving colliders move, then
     /// [`Contact::distances`] on the new positions.
     pub fn contact_probe(&self) -> Option<Contact> {
         if self.colliders.is_empty() {
