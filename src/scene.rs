@@ -941,7 +941,8 @@ impl Scene {
             let kappa = Contact::stiffness_rule(heaviest, self.gravity, self.contact_distance);
             e.push(
                 Contact::new(self.colliders.clone(), free, self.contact_distance, kappa)
-                    .with_stick_velocity(self.stick_velocity),
+                    .with_stick_velocity(self.stick_velocity)
+                    .with_masses(&self.system.masses),
             );
         }
         Ok(e)

@@ -371,3 +371,59 @@ path = [[0.0, 0.0, 0.0, 0.0], [0.4, 0.0, 0.2, 0.0], [0.6, 0.0, 0.2, 0.0], [0.8, 
         err("path = [[0.0, 0.0, 0.5, 0.0]]").starts_with("colliders[0]: nodes[0] starts inside")
     );
 }
+
+/// A node hitting the ground at 30 m/s: with the impact rule (vertex masses given) the barrier
+/// is stiffened before the step so that its force at 0.1 d̂ stops the node's momentum within
+/// the step, and the node never comes much closer than 0.1 d̂; the weight-scaled barrier alone
+/// absorbs the same impact ~1000× deeper.
+#[test]
+fn an_impact_is_absorbed_near_a_tenth_of_dhat() {
+    let scene = Scene::parse(
+        r#"
+[integrator]
+dt = 0.01
+steps = 30
+[solver]
+tolerance = 1e-6
+[[nodes]]
+position = [0.0, 0.2, 0.0]
+velocity = [0.0, -30.0, 0.0]
+mass = 0.01
+[[colliders]]
+kind = "plane"
+point = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+"#,
+    )
+    .unwrap();
+    let dhat = scene.contact_distance;
+    let closest = |with_masses: bool| {
+        let kappa = Contact::stiffness_rule(0.01, scene.gravity, dhat);
+        let mut contact = Contact::new(scene.colliders.clone(), vec![0], dhat, kappa);
+        if with_masses {
+            contact = contact.with_masses(&scene.system.masses);
+        }
+        let mut energy = EnergySet::new();
+        energy.push(Gravity::new(scene.gravity, &scene.system.masses));
+        energy.push(contact);
+        let mut sim = Simulation::new(
+            scene.system.clone(),
+            energy,
+            Method::BackwardEuler,
+            scene.dt,
+            scene.solver.clone(),
+        )
+        .unwrap();
+        let mut closest = f64::INFINITY;
+        for _ in 0..scene.steps {
+            sim.step().unwrap();
+            closest = closest.min(sim.system().positions[1]);
+        }
+        // Either way it comes to rest on the ground.
+        assert!(sim.system().velocities[1].abs() < 1e-3);
+        closest
+    };
+    let (stiffened, soft) = (closest(true), closest(false));
+    assert!(stiffened > 0.05 * dhat, "closest {stiffened:e}");
+    assert!(soft > 0.0 && soft < 0.01 * dhat, "closest {soft:e}");
+}

@@ -131,6 +131,9 @@ impl Collider {
     }
 }
 
+/// `−b'(0.1 d̂)/(κ d̂) = 1.8 ln 10 + 8.1`: the barrier force a tenth of `d̂` from a collider.
+const IMPACT_FORCE: f64 = 12.244653167389282;
+
 /// IPC's smooth log barrier on the signed distance `d` to each collider,
 ///
 /// $$ b(d) = -\kappa\,(d - \hat d)^2 \ln(d/\hat d) \quad (0 < d < \hat d), \qquad 0 \ (d \ge \hat d), $$
@@ -143,7 +146,12 @@ impl Collider {
 ///
 /// Stiffness rule: `κ = 0.1 m̄ max(|g|, 1 m/s²) / d̂` with `m̄` the largest free vertex mass,
 /// which puts a vertex resting under gravity near `d ≈ 0.1 d̂`; doubled at the start of a step
-/// whenever a vertex is closer than `1e-3 d̂` (at most 1e6 times the initial value).
+/// whenever a vertex is closer than `1e-3 d̂`; and, with the vertex masses given
+/// ([`Contact::with_masses`]), raised at the start of a step to `m a/(12.24 h d̂)` for every
+/// vertex that can reach the barrier's range in the step approaching at speed `a`: the barrier
+/// force at `0.1 d̂`, `12.24 κ d̂`, can then stop its momentum within the step, so an impact is
+/// absorbed near `0.1 d̂` rather than deep inside the barrier (at most 1e6 times the initial
+/// value in all).
 ///
 /// Friction (colliders with `μ > 0`) is IPC's lagged smoothed Coulomb model, a dissipation
 /// potential: at the start of each step every pair closer than `d̂` fixes its normal force
@@ -172,6 +180,8 @@ pub struct Contact {
     previous_offsets: Vec<Vector3<f64>>,
     stick_velocity: f64,
     smoothing: Smoothing,
+    /// mass of each vertex in `nodes` order (empty: no impact rule)
+    masses: Vec<f64>,
     /// friction pairs of this step, sorted by vertex slot
     lagged: Vec<LaggedPair>,
 }
@@ -191,6 +201,7 @@ impl Contact {
             offsets,
             stick_velocity: 1e-3,
             smoothing: Smoothing { epsilon: 1e-5 },
+            masses: Vec::new(),
             lagged: Vec::new(),
         }
     }
@@ -198,6 +209,12 @@ impl Contact {
     /// Sets the stick velocity `ε_v` (m/s) of friction's smoothing (default 1e-3 m/s).
     pub fn with_stick_velocity(mut self, stick_velocity: f64) -> Self {
         self.stick_velocity = stick_velocity;
+        self
+    }
+
+    /// Enables the impact rule with the vertex masses `masses` (indexed by node, kg).
+    pub fn with_masses(mut self, masses: &[f64]) -> Self {
+        self.masses = self.nodes.iter().map(|&i| masses[i]).collect();
         self
     }
 
@@ -361,7 +378,7 @@ impl Energy for Contact {
         }
     }
 
-    fn begin_step(&mut self, x: &[f64], _v: &[f64], h: f64) {
+    fn begin_step(&mut self, x: &[f64], v: &[f64], h: f64) {
         // The step ends at t + h: the colliders' prescribed positions there.
         self.time += h;
         self.previous_offsets.clone_from(&self.offsets);
@@ -371,6 +388,26 @@ impl Energy for Contact {
         let closest = self.distances(x).fold(f64::INFINITY, f64::min);
         if closest < 1e-3 * self.dhat && self.kappa < 1e6 * self.kappa_initial {
             self.kappa *= 2.0;
+        }
+        // Impact rule: a vertex that can reach the barrier's range this step, approaching at
+        // speed a, is stopped within the step by the force at 0.1 d̂: 12.24 κ d̂ ≥ m a/h.
+        if !self.masses.is_empty() && v.len() == x.len() {
+            let kappa_max = 1e6 * self.kappa_initial;
+            for (slot, &i) in self.nodes.iter().enumerate() {
+                let (p, vel) = (Self::point(x, i), Self::point(v, i));
+                for (c, (o, po)) in self
+                    .colliders
+                    .iter()
+                    .zip(self.offsets.iter().zip(&self.previous_offsets))
+                {
+                    let (d, n, _) = c.distance(&p, po);
+                    let approach = -(vel - (o - po) / h).dot(&n);
+                    if approach > 0.0 && d - approach * h < self.dhat {
+                        let needed = self.masses[slot] * approach / (h * IMPACT_FORCE * self.dhat);
+                        self.kappa = self.kappa.max(needed.min(kappa_max));
+                    }
+                }
+            }
         }
         // Friction: lag each close pair's normal force and tangent basis at xⁿ, with the
         // colliders where they were at tⁿ.
