@@ -212,9 +212,14 @@ impl Contact {
         self
     }
 
-    /// Enables the impact rule with the vertex masses `masses` (indexed by node, kg).
+    /// Enables the impact rule with the vertex masses `masses` (indexed by node, kg; a node
+    /// past the end counts as massless, i.e. is left out of the rule).
     pub fn with_masses(mut self, masses: &[f64]) -> Self {
-        self.masses = self.nodes.iter().map(|&i| masses[i]).collect();
+        self.masses = self
+            .nodes
+            .iter()
+            .map(|&i| masses.get(i).copied().unwrap_or(0.0))
+            .collect();
         self
     }
 
