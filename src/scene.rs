@@ -289,12 +289,13 @@ pub enum BendingModel {
 }
 
 /// The built-in scenes: `(name, TOML source)`.
-pub const BUILTIN: [(&str, &str); 8] = [
+pub const BUILTIN: [(&str, &str); 9] = [
     ("cloth", include_str!("../scenes/cloth.toml")),
     ("chain", include_str!("../scenes/chain.toml")),
     ("smooth-chain", include_str!("../scenes/smooth-chain.toml")),
     ("cloth-ground", include_str!("../scenes/cloth-ground.toml")),
     ("cloth-sphere", include_str!("../scenes/cloth-sphere.toml")),
+    ("shell-sphere", include_str!("../scenes/shell-sphere.toml")),
     ("stiff-cloth", include_str!("../scenes/stiff-cloth.toml")),
     (
         "stiff-cloth-springs",

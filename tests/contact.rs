@@ -10,7 +10,11 @@ use optistep::{Simulation, System};
 
 #[test]
 fn contact_scenes_never_penetrate() {
-    for (name, resolution, steps) in [("cloth-ground", None, 90), ("cloth-sphere", Some(12), 80)] {
+    for (name, resolution, steps) in [
+        ("cloth-ground", None, 90),
+        ("cloth-sphere", Some(12), 80),
+        ("shell-sphere", Some(12), 80),
+    ] {
         let mut scene = Scene::parse(builtin(name).unwrap()).unwrap();
         if let Some(r) = resolution {
             scene.set_resolution(r).unwrap();
