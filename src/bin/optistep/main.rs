@@ -145,10 +145,11 @@ pub fn ensure_dir(dir: &Path) -> Result<PathBuf> {
 }
 
 fn scenes() -> Result<()> {
-    println!("{:<14} description", "name");
+    let width = scene::BUILTIN.iter().map(|(n, _)| n.len()).max().unwrap_or(4);
+    println!("{:<width$}  description", "name");
     for (name, text) in scene::BUILTIN {
         let s = Scene::parse(text)?;
-        println!("{name:<14} {}", s.description);
+        println!("{name:<width$}  {}", s.description);
     }
     Ok(())
 }
