@@ -481,3 +481,19 @@ fn contact_runs_report_their_closest_approach() {
     // The cloth lands: inside the barrier's range, never through the ground.
     assert!(closest > 0.0 && closest < dhat, "{closest:e}");
 }
+
+/// `optistep scenes | head -1`: a reader that goes away is not a crash.
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_optistep"))
+        .arg("scenes")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // close the read end before the child writes
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -54,7 +54,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         bail!("--sizes: give at least one size");
     }
     let header = "N,dofs,nnz_h,nnz_l,newton_per_step,max_newton,capped_steps,factorizations_per_iteration,ms_per_step,ms_per_iteration,assembly_pct,factorization_pct,solve_pct,line_search_pct,other_pct,peak_mib,steps";
-    println!(
+    say!(
         "{:>4} {:>7} {:>9} {:>10} {:>9} {:>4} {:>4} {:>9} {:>9} {:>9}  {:>5} {:>5} {:>5} {:>5} {:>5}  {:>8}",
         "N", "DOFs", "nnz(H)", "nnz(L)", "its/step", "max", "cap", "fact/it", "ms/step", "ms/iter", "asm%", "fac%", "sol%", "ls%", "oth%", "peak MiB"
     );
@@ -89,7 +89,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         let (ms_step, ms_it) = (1e3 * total / steps, 1e3 * total / its.max(1) as f64);
         let shares = [asm, fac, sol, ls, other].map(pct);
         let [p_asm, p_fac, p_sol, p_ls, p_oth] = shares;
-        println!(
+        say!(
             "{n:>4} {dofs:>7} {nnz_h:>9} {nnz_l:>10} {per_step:>9.2} {most:>4} {capped:>4} {fact_per_it:>9.2} {ms_step:>9.2} {ms_it:>9.3}  {p_asm:>5.1} {p_fac:>5.1} {p_sol:>5.1} {p_ls:>5.1} {p_oth:>5.1}  {peak:>8.1}"
         );
         rows.push(format!(
@@ -150,7 +150,7 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
         f => bail!("--format: unknown format `{f}` (expected symmetric or lower)"),
     };
     write_mtx(&args.out, col_ptr, row_idx, values, symmetric)?;
-    println!(
+    say!(
         "wrote {} ({} DOFs, {} stored entries of the lower triangle)",
         args.out.display(),
         col_ptr.len() - 1,
@@ -177,7 +177,7 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
         chol.solve_in_place(&mut rhs);
         let solve = t.elapsed().as_secs_f64() * 1e3;
         times.sort_by(f64::total_cmp);
-        println!(
+        say!(
             "faer (supernodal, AMD, sequential): analyse {analyse:.2} ms, factor {:.2}/{:.2} ms (median/min of {}), solve {solve:.2} ms, nnz(L) {}",
             times[times.len() / 2],
             times[0],

@@ -24,9 +24,13 @@ pub fn check(spec: &str, overrides: &Overrides) -> Result<()> {
             x + 0.01 * extent * ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
         })
         .collect();
-    println!(
+    say!(
         "{:<12} {:>8} {:>14} {:>14} {:>16}",
-        "term", "dofs", "gradient err", "Hessian err", "min eig (proj)"
+        "term",
+        "dofs",
+        "gradient err",
+        "Hessian err",
+        "min eig (proj)"
     );
     let mut failed = Vec::new();
     for term in energy.terms() {
@@ -40,7 +44,7 @@ pub fn check(spec: &str, overrides: &Overrides) -> Result<()> {
             dofs = r.checked_dofs;
         }
         let ok = g < THRESHOLD && h < THRESHOLD && e >= -1e-10;
-        println!(
+        say!(
             "{:<12} {dofs:>8} {g:>14.3e} {h:>14.3e} {e:>16.3e}  {}",
             term.name(),
             if ok { "ok" } else { "FAILED" }
@@ -49,7 +53,7 @@ pub fn check(spec: &str, overrides: &Overrides) -> Result<()> {
             failed.push(term.name().to_string());
         }
     }
-    println!("errors are relative (max-norm), at the initial state and a 1% perturbation; threshold {THRESHOLD:e}");
+    say!("errors are relative (max-norm), at the initial state and a 1% perturbation; threshold {THRESHOLD:e}");
     if !failed.is_empty() {
         bail!("derivative check failed for: {}", failed.join(", "));
     }

@@ -1,5 +1,13 @@
 //! `optistep`: run scenes, check derivatives, study integrators and solvers.
 
+/// `println!` that returns an error instead of panicking when stdout is closed (`| head`).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($arg)*)?;
+    }};
+}
+
 mod bench;
 mod check;
 mod output;
@@ -145,11 +153,15 @@ pub fn ensure_dir(dir: &Path) -> Result<PathBuf> {
 }
 
 fn scenes() -> Result<()> {
-    let width = scene::BUILTIN.iter().map(|(n, _)| n.len()).max().unwrap_or(4);
-    println!("{:<width$}  description", "name");
+    let width = scene::BUILTIN
+        .iter()
+        .map(|(n, _)| n.len())
+        .max()
+        .unwrap_or(4);
+    say!("{:<width$}  description", "name");
     for (name, text) in scene::BUILTIN {
         let s = Scene::parse(text)?;
-        println!("{name:<width$}  {}", s.description);
+        say!("{name:<width$}  {}", s.description);
     }
     Ok(())
 }
@@ -187,6 +199,15 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            // The reader went away (`optistep scenes | head`): nothing more to say.
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             // One line: the whole context chain, joined.
             let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();

@@ -222,7 +222,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         f.commit()?;
     }
     if !args.quiet {
-        println!(
+        say!(
             "{}: {} steps of {} (h = {} s) in {:.3} s; {} Newton iterations ({:.1}/step), {} factorisations; energy {:.6e} -> {:.6e} J (change {:+.3e} of the larger)",
             scene.name,
             done,
@@ -237,13 +237,13 @@ pub fn run(args: RunArgs) -> Result<()> {
             drift
         );
         if probe.is_some() {
-            println!(
+            say!(
                 "closest approach to a collider: {closest:.3e} m (barrier range d̂ = {:e} m)",
                 scene.contact_distance
             );
         }
         if let Some(dir) = &out {
-            println!("wrote {}", dir.display());
+            say!("wrote {}", dir.display());
         }
     }
     match failure {

@@ -174,7 +174,7 @@ fn reference(s: &Setup, dt_ref: f64, frames: usize) -> Result<Reference> {
     );
     let path = s.out.join("reference.csv");
     if let Some(r) = Reference::load(&path, &key) {
-        println!(
+        say!(
             "reference: cached {} (implicit midpoint, h = {} s, estimated error {:.2e} m)",
             path.display(),
             r.dt,
@@ -182,13 +182,13 @@ fn reference(s: &Setup, dt_ref: f64, frames: usize) -> Result<Reference> {
         );
         return Ok(r);
     }
-    println!("reference: implicit midpoint at h = {dt_ref} s, checked against 2h …");
+    say!("reference: implicit midpoint at h = {dt_ref} s, checked against 2h …");
     let build = builder(&s.scene);
     let r = Reference::compute(&build, s.t_end, dt_ref, frames, &s.scene.solver)
         .map_err(|e| anyhow::anyhow!(e))?;
     r.save(&path, &key)
         .with_context(|| format!("cannot write {}", path.display()))?;
-    println!(
+    say!(
         "reference: estimated error {:.2e} m (distance between h and 2h)",
         r.estimated_error
     );
@@ -228,13 +228,19 @@ fn work_precision(c: &Common) -> Result<()> {
         &r,
         c.repeats,
     );
-    println!(
+    say!(
         "{:<28} {:>10} {:>11} {:>11} {:>11} {:>10} {:>8}  status",
-        "method", "dt (s)", "err final", "err l2", "err linf", "seconds", "newton"
+        "method",
+        "dt (s)",
+        "err final",
+        "err l2",
+        "err linf",
+        "seconds",
+        "newton"
     );
     let mut lines = Vec::new();
     for w in &rows {
-        println!(
+        say!(
             "{:<28} {:>10.3e} {:>11.3e} {:>11.3e} {:>11.3e} {:>10.4} {:>8}  {}",
             method_label(&w.method),
             w.dt,
@@ -284,7 +290,7 @@ fn work_precision(c: &Common) -> Result<()> {
         legend: Legend::UpperRight,
     }
     .save(&s.out.join("work_precision"))?;
-    println!(
+    say!(
         "wrote {}/work_precision.{{csv,svg,png}} ({frames} frames for the l2/linf errors)",
         s.out.display()
     );
@@ -313,11 +319,11 @@ fn order(c: &Common) -> Result<()> {
         })
         .collect();
     csv(&s.out.join("order.csv"), "method,dt,error_final", &lines)?;
-    println!("{:<28} {:>11} {:>8}", "method", "theoretical", "fitted");
+    say!("{:<28} {:>11} {:>8}", "method", "theoretical", "fitted");
     let mut fit_lines = Vec::new();
     for f in &fits {
         let fitted = f.fitted.map_or("NaN".to_string(), |v| format!("{v:.3}"));
-        println!(
+        say!(
             "{:<28} {:>11} {:>8}",
             method_label(&f.method),
             f.theoretical,
@@ -358,7 +364,7 @@ fn order(c: &Common) -> Result<()> {
         legend: Legend::LowerRight,
     }
     .save(&s.out.join("order"))?;
-    println!(
+    say!(
         "reference error estimate {:.2e} m; wrote {}/order.{{csv,svg,png}} and order_slopes.csv",
         r.estimated_error,
         s.out.display()
@@ -376,15 +382,20 @@ fn line_search(c: &Common) -> Result<()> {
     let steps = c.study_steps.unwrap_or(s.scene.steps.min(20));
     let build = builder(&s.scene);
     let runs = study::line_search(&build, method, s.scene.dt, steps, &s.scene.solver);
-    println!(
+    say!(
         "{} × {steps} steps of {} at h = {} s",
         s.scene.name,
         method_label(&method),
         s.scene.dt
     );
-    println!(
+    say!(
         "{:<26} {:>8} {:>9} {:>9} {:>10} {:>9}  status",
-        "line search / Hessian", "newton", "its/step", "ls evals", "seconds", "ls fails"
+        "line search / Hessian",
+        "newton",
+        "its/step",
+        "ls evals",
+        "seconds",
+        "ls fails"
     );
     let (mut per_iter, mut per_step) = (Vec::new(), Vec::new());
     let (mut by_iter, mut by_time) = (Vec::new(), Vec::new());
@@ -430,7 +441,7 @@ fn line_search(c: &Common) -> Result<()> {
             secs += secs_step;
         }
         let n = r.steps.len().max(1);
-        println!(
+        say!(
             "{label:<26} {its:>8} {:>9.2} {evals:>9} {secs:>10.4} {fails:>9}  {}",
             its as f64 / n as f64,
             r.status
@@ -469,7 +480,7 @@ fn line_search(c: &Common) -> Result<()> {
     .save(&s.out.join("line_search_iterations"))?;
     fig("wall time (s, cumulative over the steps)", by_time, false)
         .save(&s.out.join("line_search_time"))?;
-    println!("wrote {}/line_search.csv, line_search_steps.csv, line_search_iterations.{{svg,png}}, line_search_time.{{svg,png}}", s.out.display());
+    say!("wrote {}/line_search.csv, line_search_steps.csv, line_search_iterations.{{svg,png}}, line_search_time.{{svg,png}}", s.out.display());
     Ok(())
 }
 
@@ -495,10 +506,14 @@ fn tolerance(c: &Common) -> Result<()> {
         c.repeats,
     )
     .map_err(|e| anyhow::anyhow!(e))?;
-    println!("{} with {} at h = {} s to T = {t_end} s; converged run (1e-11 m/s) took {converged_seconds:.4} s", s.scene.name, method_label(&method), s.scene.dt);
-    println!(
+    say!("{} with {} at h = {} s to T = {t_end} s; converged run (1e-11 m/s) took {converged_seconds:.4} s", s.scene.name, method_label(&method), s.scene.dt);
+    say!(
         "{:>12} {:>8} {:>12} {:>10} {:>8}  status",
-        "tolerance", "max its", "error (m)", "seconds", "newton"
+        "tolerance",
+        "max its",
+        "error (m)",
+        "seconds",
+        "newton"
     );
     let mut lines = Vec::new();
     for r in &rows {
@@ -507,9 +522,13 @@ fn tolerance(c: &Common) -> Result<()> {
         } else {
             format!("{:.0e}", r.tolerance)
         };
-        println!(
+        say!(
             "{tol:>12} {:>8} {:>12.3e} {:>10.4} {:>8}  {}",
-            r.max_iterations, r.error_final, r.seconds, r.newton_iterations, r.status
+            r.max_iterations,
+            r.error_final,
+            r.seconds,
+            r.newton_iterations,
+            r.status
         );
         lines.push(format!(
             "{},{},{},{},{},{},{},\"{}\"",
@@ -556,7 +575,7 @@ fn tolerance(c: &Common) -> Result<()> {
         legend: Legend::UpperRight,
     }
     .save(&s.out.join("tolerance"))?;
-    println!("wrote {}/tolerance.{{csv,svg,png}}", s.out.display());
+    say!("wrote {}/tolerance.{{csv,svg,png}}", s.out.display());
     Ok(())
 }
 
@@ -580,9 +599,15 @@ fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
             lines: false,
         })
         .collect();
-    println!(
+    say!(
         "{:<22} {:>9} {:>11} {:<18} {:<28} {:>12} {:>8}",
-        "case", "h (s)", "h_crit (s)", "method", "outcome", "max E/E0", "newton"
+        "case",
+        "h (s)",
+        "h_crit (s)",
+        "method",
+        "outcome",
+        "max E/E0",
+        "newton"
     );
     for (ci, case) in cases.iter().enumerate() {
         let lambda = stability::max_eigenvalue(case, 200);
@@ -597,7 +622,7 @@ fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
                 Some(step) => format!("{} at step {step}", o.outcome),
                 None => o.outcome.to_string(),
             };
-            println!(
+            say!(
                 "{:<22} {:>9.1e} {:>11.3e} {:<18} {:<28} {:>12.4e} {:>8}",
                 case.name,
                 case.dt,
@@ -647,6 +672,6 @@ fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
         legend: Legend::UpperLeft,
     }
     .save(&out.join("stability"))?;
-    println!("h_crit = 2/sqrt(lambda_max(M^-1 K)) at the initial state; wrote {}/stability.{{csv,svg,png}}", out.display());
+    say!("h_crit = 2/sqrt(lambda_max(M^-1 K)) at the initial state; wrote {}/stability.{{csv,svg,png}}", out.display());
     Ok(())
 }
