@@ -980,8 +980,24 @@ impl Scene {
         s.simulation().map_err(|e| e.to_string())
     }
 
-    /// A simulation of the scene. Fails if the method needs a solve and every node is fixed.
+    /// A simulation of the scene. Fails if the method needs a solve and every node is fixed,
+    /// or if the scene has colliders and the method cannot keep its end positions outside them
+    /// ([`Method::solves_for_end_positions`]).
     pub fn simulation(&self) -> Result<Simulation, SceneError> {
+        if !self.colliders.is_empty() && !self.method.solves_for_end_positions() {
+            let why = if self.method.is_explicit() {
+                "an explicit rule has no line search to keep vertices outside colliders"
+            } else {
+                "its end positions are extrapolated past the solved point, and can cross a collider"
+            };
+            return Err(field(
+                "integrator.method",
+                format!(
+                    "{} cannot be used with colliders: {why}; use backward-euler or bdf2",
+                    self.method.name()
+                ),
+            ));
+        }
         if !self.method.is_explicit() && self.system.free_dof_count() == 0 {
             return Err(field(
                 "nodes",

@@ -431,3 +431,45 @@ normal = [0.0, 1.0, 0.0]
     assert!(stiffened > 0.05 * dhat, "closest {stiffened:e}");
     assert!(soft > 0.0 && soft < 0.01 * dhat, "closest {soft:e}");
 }
+
+/// Rules that cannot keep end positions outside colliders are refused up front, naming the
+/// field; the damping rules lose energy through a landing (the energy-conserving ones gain it
+/// against the stiff barrier, hence the CLI's warning).
+#[test]
+fn contact_needs_a_rule_that_solves_for_the_end_positions() {
+    let text = builtin("cloth-ground").unwrap();
+    for method in ["implicit-midpoint", "forward-euler", "symplectic-euler"] {
+        let scene = Scene::parse(&text.replace(
+            "method = \"backward-euler\"",
+            &format!("method = \"{method}\""),
+        ))
+        .unwrap();
+        let err = scene.simulation().err().map(|e| e.to_string()).unwrap();
+        assert!(
+            err.starts_with(&format!(
+                "integrator.method: {method} cannot be used with colliders"
+            )),
+            "{err}"
+        );
+    }
+    for method in ["backward-euler", "bdf2"] {
+        let mut scene = Scene::parse(&text.replace(
+            "method = \"backward-euler\"",
+            &format!("method = \"{method}\""),
+        ))
+        .unwrap();
+        scene.set_resolution(8).unwrap();
+        assert!(scene.method.damps_stiff_modes());
+        let mut sim = scene.simulation().unwrap();
+        let e0 = sim.total_energy();
+        for step in 1..=scene.steps {
+            sim.step().unwrap();
+            let e = sim.total_energy();
+            assert!(e < e0 * (1.0 + 1e-9), "{method} step {step}: {e} > {e0}");
+        }
+        // Backward Euler all but stops the cloth; BDF2 damps less (it is second order).
+        let bound = if method == "bdf2" { 0.9 } else { 0.1 };
+        let e = sim.total_energy();
+        assert!(e < bound * e0, "{method}: {e} J left of {e0} J");
+    }
+}

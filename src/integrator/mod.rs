@@ -260,4 +260,30 @@ impl Method {
     pub fn is_explicit(&self) -> bool {
         self.build().is_explicit()
     }
+
+    /// Whether the step's unknown is `xⁿ⁺¹` itself, so that a barrier and its line-search
+    /// filter on the unknown keep the end positions outside every collider. Not so for explicit
+    /// rules (no solve) or for rules that extrapolate `xⁿ⁺¹ = xⁿ + (y − xⁿ)/γ` from a solved
+    /// point `y` with `γ < 1` (implicit midpoint), whose end positions can cross a collider.
+    pub fn solves_for_end_positions(&self) -> bool {
+        match *self {
+            Method::ForwardEuler | Method::SymplecticEuler | Method::ImplicitMidpoint => false,
+            Method::Family { gamma, .. } => gamma >= 1.0,
+            Method::BackwardEuler | Method::Trapezoid | Method::Bdf2 | Method::Newmark { .. } => {
+                true
+            }
+        }
+    }
+
+    /// Whether the method damps stiff modes (backward Euler, BDF2, Newmark with `γ > ½`, the
+    /// family with `β = 1`): the robust choice with barrier contact, whose stiff, changing
+    /// barrier makes energy-conserving rules gain energy.
+    pub fn damps_stiff_modes(&self) -> bool {
+        match *self {
+            Method::BackwardEuler | Method::Bdf2 => true,
+            Method::Newmark { gamma, .. } => gamma > 0.5,
+            Method::Family { beta, .. } => beta >= 1.0,
+            _ => false,
+        }
+    }
 }

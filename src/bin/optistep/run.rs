@@ -101,6 +101,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         ProgressBar::hidden()
     };
 
+    if !scene.colliders.is_empty() && !scene.method.damps_stiff_modes() && !args.quiet {
+        eprintln!(
+            "warning: {} does not damp the barrier's stiff modes: with colliders it can gain energy (backward-euler or bdf2 are the robust choices)",
+            scene.method.name()
+        );
+    }
     // Closest approach of any free vertex to any collider over the run, m.
     let mut probe = scene.contact_probe();
     let mut closest = f64::INFINITY;
