@@ -95,20 +95,7 @@ fn random_membrane(seed: u64) -> (Membrane, Vec<f64>) {
         .flat_map(|v| [0.5 * (v % 3) as f64, 0.5 * (v / 3) as f64, 0.0])
         .map(|c| c + 0.05 * rng.random_range(-1.0..1.0))
         .collect();
-    let mut tris = Vec::new();
-    for j in 0..2 {
-        for i in 0..2 {
-            let (a, b, c, d) = (
-                3 * j + i,
-                3 * j + i + 1,
-                3 * (j + 1) + i + 1,
-                3 * (j + 1) + i,
-            );
-            tris.push([a, b, c]);
-            tris.push([a, c, d]);
-        }
-    }
-    let m = Membrane::new(&tris, &rest, 1e4, 0.3, 1e-3).unwrap();
+    let m = Membrane::new(&patch_triangles(), &rest, 1e4, 0.3, 1e-3).unwrap();
     let x = rest
         .iter()
         .map(|c| 1.1 * c + 0.2 * rng.random_range(-1.0..1.0))

@@ -1,7 +1,8 @@
 //! Bending of cloth: the discrete-shell dihedral-angle model and the quadratic (isometric)
 //! model, whose Hessian is constant — the cheap choice.
 
-use super::hinge::{check_triangles, hinges, DihedralAngle, Matrix12};
+use super::check_triangles;
+use super::hinge::{hinges, DihedralAngle, Matrix12};
 use super::psd::ProjectPsdTranslationFree;
 use super::{Energy, HessianMode, HessianTriplets};
 use crate::error::ModelError;
@@ -23,6 +24,21 @@ pub struct QuadraticBending {
     stencils: Vec<([usize; 4], [f64; 4])>,
 }
 
+/// A bending stiffness must be finite and non-negative, and the triangles must name nodes of
+/// `rest`.
+fn check_input(triangles: &[[usize; 3]], rest: &[f64], stiffness: f64) -> Result<(), ModelError> {
+    if !(stiffness.is_finite() && stiffness >= 0.0) {
+        return Err(ModelError::Parameter {
+            element: "bending",
+            index: 0,
+            parameter: "stiffness",
+            requirement: "finite and >= 0",
+            value: stiffness,
+        });
+    }
+    check_triangles(triangles, rest.len() / 3)
+}
+
 fn cot(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     a.dot(b) / a.cross(b).norm().max(1e-300)
 }
@@ -31,16 +47,7 @@ impl QuadraticBending {
     /// The bending energy of stiffness `k_b` (J) on the interior edges of `triangles` at the
     /// rest shape `rest` (full positions).
     pub fn new(triangles: &[[usize; 3]], rest: &[f64], stiffness: f64) -> Result<Self, ModelError> {
-        if !(stiffness.is_finite() && stiffness >= 0.0) {
-            return Err(ModelError::Parameter {
-                element: "bending",
-                index: 0,
-                parameter: "stiffness",
-                requirement: "finite and >= 0",
-                value: stiffness,
-            });
-        }
-        check_triangles(triangles, rest.len() / 3)?;
+        check_input(triangles, rest, stiffness)?;
         let p = |i: usize| Vector3::new(rest[3 * i], rest[3 * i + 1], rest[3 * i + 2]);
         let stencils = hinges(triangles)
             .into_iter()
@@ -166,16 +173,7 @@ impl DihedralBending {
     /// Discrete-shell bending of stiffness `k_b` (J) on the interior edges of `triangles`, rest
     /// shape `rest` (full positions; its dihedral angles are the rest angles).
     pub fn new(triangles: &[[usize; 3]], rest: &[f64], stiffness: f64) -> Result<Self, ModelError> {
-        if !(stiffness.is_finite() && stiffness >= 0.0) {
-            return Err(ModelError::Parameter {
-                element: "bending",
-                index: 0,
-                parameter: "stiffness",
-                requirement: "finite and >= 0",
-                value: stiffness,
-            });
-        }
-        check_triangles(triangles, rest.len() / 3)?;
+        check_input(triangles, rest, stiffness)?;
         let p = |i: usize| Vector3::new(rest[3 * i], rest[3 * i + 1], rest[3 * i + 2]);
         let mut out = Vec::new();
         for (index, nodes) in hinges(triangles).into_iter().enumerate() {

@@ -1,7 +1,6 @@
 //! Hinges — pairs of triangles sharing an interior edge — and their dihedral angle with its
 //! first and second derivatives.
 
-use crate::error::ModelError;
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use std::collections::HashMap;
 
@@ -39,30 +38,6 @@ pub(crate) fn hinges(triangles: &[[usize; 3]]) -> Vec<[usize; 4]> {
             [a, b, c, d]
         })
         .collect()
-}
-
-/// Every triangle must name existing, distinct nodes.
-pub(crate) fn check_triangles(triangles: &[[usize; 3]], count: usize) -> Result<(), ModelError> {
-    for (index, t) in triangles.iter().enumerate() {
-        if let Some(&node) = t.iter().find(|&&v| v >= count) {
-            return Err(ModelError::NoSuchNode {
-                element: "triangle",
-                index,
-                node,
-                count,
-            });
-        }
-        if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
-            return Err(ModelError::Parameter {
-                element: "triangle",
-                index,
-                parameter: "nodes",
-                requirement: "three distinct nodes",
-                value: t[0] as f64,
-            });
-        }
-    }
-    Ok(())
 }
 
 fn point(x: &[f64], i: usize) -> Vector3<f64> {

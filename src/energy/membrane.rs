@@ -1,7 +1,7 @@
 //! St. Venant–Kirchhoff membrane on triangles.
 
 use super::psd::ProjectPsdTranslationFree;
-use super::{Energy, HessianMode, HessianTriplets};
+use super::{check_triangles, Energy, HessianMode, HessianTriplets};
 use crate::error::ModelError;
 use nalgebra::{Matrix2, Matrix3, SMatrix, Vector3};
 
@@ -57,16 +57,9 @@ impl Membrane {
     ) -> Result<Self, ModelError> {
         let n = rest.len() / 3;
         let p = |i: usize| Vector3::new(rest[3 * i], rest[3 * i + 1], rest[3 * i + 2]);
+        check_triangles(triangles, n)?;
         let mut rest_edges = Vec::with_capacity(triangles.len());
-        for (index, t) in triangles.iter().enumerate() {
-            if let Some(&node) = t.iter().find(|&&v| v >= n) {
-                return Err(ModelError::NoSuchNode {
-                    element: "triangle",
-                    index,
-                    node,
-                    count: n,
-                });
-            }
+        for t in triangles {
             // The rest edges in the triangle's own plane: u along the first edge.
             let (e1, e2) = (p(t[1]) - p(t[0]), p(t[2]) - p(t[0]));
             let normal = e1.cross(&e2);
@@ -96,16 +89,9 @@ impl Membrane {
         thickness: f64,
     ) -> Result<Self, ModelError> {
         let n = uv.len();
+        check_triangles(triangles, n)?;
         let mut rest_edges = Vec::with_capacity(triangles.len());
-        for (index, t) in triangles.iter().enumerate() {
-            if let Some(&node) = t.iter().find(|&&v| v >= n) {
-                return Err(ModelError::NoSuchNode {
-                    element: "triangle",
-                    index,
-                    node,
-                    count: n,
-                });
-            }
+        for t in triangles {
             let [a, b, c] = t.map(|i| uv[i]);
             rest_edges.push(Matrix2::new(
                 b[0] - a[0],

@@ -39,6 +39,34 @@ pub use psd::{project_psd, ProjectPsd};
 pub use spring::{Spring, Springs};
 pub use triplets::HessianTriplets;
 
+/// Every triangle must name existing, distinct nodes.
+pub(crate) fn check_triangles(
+    triangles: &[[usize; 3]],
+    count: usize,
+) -> Result<(), crate::error::ModelError> {
+    use crate::error::ModelError;
+    for (index, t) in triangles.iter().enumerate() {
+        if let Some(&node) = t.iter().find(|&&v| v >= count) {
+            return Err(ModelError::NoSuchNode {
+                element: "triangle",
+                index,
+                node,
+                count,
+            });
+        }
+        if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+            return Err(ModelError::Parameter {
+                element: "triangle",
+                index,
+                parameter: "nodes",
+                requirement: "three distinct nodes",
+                value: t[0] as f64,
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Which Hessian an energy term assembles.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum HessianMode {
