@@ -174,6 +174,48 @@ impl Membrane {
         (g, s)
     }
 
+    /// The element Hessian `A h Bᵀ K B` at `x`, with `B = ∂F/∂x` and `K` applying to each basis
+    /// direction `δF`: `δP = F δS` (the strain part) plus, with `stress`, `δF S` (the stress, or
+    /// geometric, part), where `δS = 2μ δG + λ tr(δG) I`, `δG = ½(δFᵀF + FᵀδF)`.
+    fn element_hessian(&self, e: &Element, x: &[f64], stress: bool) -> Matrix9 {
+        let f = self.deformation(e, x);
+        let s = if stress {
+            self.stress(&f).1
+        } else {
+            Matrix2::zeros()
+        };
+        let mut kf = Matrix6::zeros();
+        for col in 0..6 {
+            let mut df = Matrix3x2::zeros();
+            df[(col % 3, col / 3)] = 1.0;
+            let dg = (df.transpose() * f + f.transpose() * df) * 0.5;
+            let ds = dg * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * dg.trace());
+            let dp = df * s + f * ds;
+            for j in 0..2 {
+                for i in 0..3 {
+                    kf[(3 * j + i, col)] = dp[(i, j)];
+                }
+            }
+        }
+        let b = Self::dfdx(e);
+        b.transpose() * kf * b * (e.area * self.thickness)
+    }
+
+    /// The strain-rate (Gauss–Newton) stiffness of each element at `x`: the 9×9 matrix
+    /// `A h Bᵀ K B` of the quadratic form `A h ψ(S)`, `S = sym(Fᵀ δF)` the Green strain
+    /// change to first order in a displacement `δx` (`δF = B δx`), `ψ(S) = μ tr S² + λ/2 (tr S)²`.
+    /// PSD; it is the membrane's Hessian without the stress (geometric) term. Used for
+    /// stiffness-proportional damping.
+    pub(crate) fn strain_stiffness(&self, x: &[f64]) -> Vec<([usize; 3], Matrix9)> {
+        self.elements
+            .iter()
+            .map(|e| {
+                let k = self.element_hessian(e, x, false);
+                (e.nodes, (k + k.transpose()) * 0.5)
+            })
+            .collect()
+    }
+
     /// ∂F/∂x: 6 × 9, F vectorised by columns (entry (i, j) ↦ 3j + i).
     fn dfdx(e: &Element) -> Matrix6x9 {
         let mut b = Matrix6x9::zeros();
@@ -186,39 +228,6 @@ impl Membrane {
             }
         }
         b
-    }
-}
-
-impl Membrane {
-    /// The strain-rate (Gauss–Newton) stiffness of each element at `x`: the 9×9 matrix
-    /// `A h Bᵀ K B` of the quadratic form `A h ψ(S)`, `S = sym(Fᵀ δF)` the Green strain
-    /// change to first order in a displacement `δx` (`δF = B δx`), `ψ(S) = μ tr S² + λ/2 (tr S)²`.
-    /// PSD; it is the membrane's Hessian without the stress (geometric) term. Used for
-    /// stiffness-proportional damping.
-    pub(crate) fn strain_stiffness(&self, x: &[f64]) -> Vec<([usize; 3], Matrix9)> {
-        self.elements
-            .iter()
-            .map(|e| {
-                let f = self.deformation(e, x);
-                // K: δF ↦ ∂ψ/∂δF = F (2μ S + λ tr S I), S = sym(Fᵀ δF), per basis direction.
-                let mut kf = Matrix6::zeros();
-                for col in 0..6 {
-                    let mut df = Matrix3x2::zeros();
-                    df[(col % 3, col / 3)] = 1.0;
-                    let ds = (f.transpose() * df + df.transpose() * f) * 0.5;
-                    let p = f
-                        * (ds * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * ds.trace()));
-                    for j in 0..2 {
-                        for i in 0..3 {
-                            kf[(3 * j + i, col)] = p[(i, j)];
-                        }
-                    }
-                }
-                let b = Self::dfdx(e);
-                let k: Matrix9 = b.transpose() * kf * b * (e.area * self.thickness);
-                (e.nodes, (k + k.transpose()) * 0.5)
-            })
-            .collect()
     }
 }
 
@@ -255,25 +264,7 @@ impl Energy for Membrane {
 
     fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets) {
         for e in &self.elements {
-            let f = self.deformation(e, x);
-            let (_, s) = self.stress(&f);
-            // ∂P/∂F applied to each basis direction δF: δP = δF S + F δS,
-            // δS = 2μ δG + λ tr(δG) I, δG = ½(δFᵀF + FᵀδF).
-            let mut kf = Matrix6::zeros();
-            for col in 0..6 {
-                let mut df = Matrix3x2::zeros();
-                df[(col % 3, col / 3)] = 1.0;
-                let dg = (df.transpose() * f + f.transpose() * df) * 0.5;
-                let ds = dg * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * dg.trace());
-                let dp = df * s + f * ds;
-                for j in 0..2 {
-                    for i in 0..3 {
-                        kf[(3 * j + i, col)] = dp[(i, j)];
-                    }
-                }
-            }
-            let b = Self::dfdx(e);
-            let mut h: Matrix9 = b.transpose() * kf * b * (e.area * self.thickness);
+            let mut h = self.element_hessian(e, x, true);
             if mode == HessianMode::Projected {
                 h = (h + h.transpose()) * 0.5;
                 h.project_psd_translation_free();
