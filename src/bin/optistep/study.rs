@@ -118,6 +118,17 @@ struct Setup {
     out: PathBuf,
 }
 
+impl Setup {
+    /// For studies of one method: the first of `--methods` if given, else the scene's own.
+    fn single_method(&self, c: &Common) -> Method {
+        if c.methods.is_some() {
+            self.methods[0]
+        } else {
+            self.scene.method
+        }
+    }
+}
+
 fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
     let scene = crate::load_scene(&c.scene, &c.overrides)?;
     let methods = parse_methods(c.methods.as_deref().unwrap_or(default_methods))?;
@@ -374,11 +385,7 @@ fn order(c: &Common) -> Result<()> {
 
 fn line_search(c: &Common) -> Result<()> {
     let s = setup(c, "line-search", "backward-euler")?;
-    let method = if c.methods.is_some() {
-        s.methods[0]
-    } else {
-        s.scene.method
-    };
+    let method = s.single_method(c);
     let steps = c.study_steps.unwrap_or(s.scene.steps.min(20));
     let build = builder(&s.scene);
     let runs = study::line_search(&build, method, s.scene.dt, steps, &s.scene.solver);
@@ -486,11 +493,7 @@ fn line_search(c: &Common) -> Result<()> {
 
 fn tolerance(c: &Common) -> Result<()> {
     let s = setup(c, "tolerance", "backward-euler")?;
-    let method = if c.methods.is_some() {
-        s.methods[0]
-    } else {
-        s.scene.method
-    };
+    let method = s.single_method(c);
     let t_end = c.t_end.unwrap_or(s.scene.dt * s.scene.steps.min(60) as f64);
     let tolerances: Vec<f64> = (0..9).map(|k| 10f64.powi(-k - 1)).collect();
     let caps = [1, 2, 3, 5, 8];
