@@ -83,6 +83,11 @@ impl System {
         self.masses.len()
     }
 
+    /// Indices of the free (not fixed) nodes, ascending.
+    pub fn free_nodes(&self) -> Vec<usize> {
+        (0..self.node_count()).filter(|&i| !self.fixed[i]).collect()
+    }
+
     /// Number of unknowns: three per free node.
     pub fn free_dof_count(&self) -> usize {
         3 * self.fixed.iter().filter(|f| !**f).count()

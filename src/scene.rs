@@ -333,17 +333,13 @@ fn check_outside(system: &System, colliders: &[Collider], cloth: bool) -> Result
     if colliders.is_empty() {
         return Ok(());
     }
-    let free: Vec<usize> = (0..system.node_count())
-        .filter(|&i| !system.fixed[i])
-        .collect();
     for (j, c) in colliders.iter().enumerate() {
-        let probe = Contact::new(vec![c.clone()], free.clone(), 1.0, 1.0);
-        let inside = probe
-            .distances(&system.positions)
-            .enumerate()
+        let inside = system
+            .free_nodes()
+            .into_iter()
+            .map(|i| (i, c.signed_distance(&system.position(i), 0.0)))
             .find(|(_, d)| d.is_nan() || *d <= 0.0);
-        if let Some((k, d)) = inside {
-            let node = free[k];
+        if let Some((node, d)) = inside {
             let what = if cloth {
                 format!("cloth vertex {node}")
             } else {
@@ -932,9 +928,7 @@ impl Scene {
             e.push(Gravity::new(self.gravity, &self.system.masses));
         }
         if !self.colliders.is_empty() {
-            let free: Vec<usize> = (0..self.system.node_count())
-                .filter(|&i| !self.system.fixed[i])
-                .collect();
+            let free = self.system.free_nodes();
             let heaviest = free
                 .iter()
                 .map(|&i| self.system.masses[i])
@@ -949,22 +943,21 @@ impl Scene {
         Ok(e)
     }
 
-    /// A copy of the scene's contact term for measuring gaps (`None` without colliders):
-    /// call [`crate::energy::Energy::begin_step`] on it before each step so moving colliders move, then
-    /// [`Contact::distances`] on the new positions.
-    pub fn contact_probe(&self) -> Option<Contact> {
+    /// The smallest signed distance of any free node at positions `x` (full) from any collider
+    /// where it is at time `t` (s), m; `None` without colliders.
+    pub fn closest_collider_distance(&self, x: &[f64], t: f64) -> Option<f64> {
         if self.colliders.is_empty() {
             return None;
         }
-        let free: Vec<usize> = (0..self.system.node_count())
-            .filter(|&i| !self.system.fixed[i])
-            .collect();
-        Some(Contact::new(
-            self.colliders.clone(),
-            free,
-            self.contact_distance,
-            1.0,
-        ))
+        let fixed = &self.system.fixed;
+        let closest = (0..fixed.len())
+            .filter(|&i| !fixed[i])
+            .flat_map(|i| {
+                let p = nalgebra::Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]);
+                self.colliders.iter().map(move |c| c.signed_distance(&p, t))
+            })
+            .fold(f64::INFINITY, f64::min);
+        Some(closest)
     }
 
     /// A simulation of the scene with another method, step and solver settings: the builder

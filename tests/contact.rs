@@ -19,7 +19,6 @@ fn contact_scenes_never_penetrate() {
         if let Some(r) = resolution {
             scene.set_resolution(r).unwrap();
         }
-        let mut probe = scene.contact_probe().unwrap();
         let mut sim = scene.simulation().unwrap();
         let barrier = sim
             .energy()
@@ -29,11 +28,9 @@ fn contact_scenes_never_penetrate() {
             .unwrap();
         let mut closest = f64::INFINITY;
         for step in 1..=steps {
-            let system = sim.system();
-            probe.begin_step(&system.positions, &system.velocities, scene.dt);
             sim.step().unwrap_or_else(|e| panic!("{name}: {e}"));
             let x = &sim.system().positions;
-            let d = probe.distances(x).fold(f64::INFINITY, f64::min);
+            let d = scene.closest_collider_distance(x, sim.time()).unwrap();
             assert!(
                 d > 0.0,
                 "{name}: step {step}: a vertex at signed distance {d:e}"

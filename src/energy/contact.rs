@@ -74,6 +74,12 @@ impl Collider {
         self.velocity * t + keyed
     }
 
+    /// Signed distance of the point `x` from the collider where it is at time `t` (s), m:
+    /// positive on the allowed side.
+    pub fn signed_distance(&self, x: &Vector3<f64>, t: f64) -> f64 {
+        self.distance(x, &self.offset(t)).0
+    }
+
     /// Signed distance of `x` with the collider moved by `offset`, its gradient and Hessian.
     fn distance(
         &self,

@@ -4,7 +4,6 @@ use crate::output::{self, AtomicFile};
 use crate::Overrides;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use optistep::energy::Energy;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -108,7 +107,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         );
     }
     // Closest approach of any free vertex to any collider over the run, m.
-    let mut probe = scene.contact_probe();
+    let contact = !scene.colliders.is_empty();
     let mut closest = f64::INFINITY;
     let e0 = sim.total_energy();
     let start = Instant::now();
@@ -116,16 +115,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         (0usize, 0usize, 0usize, 0usize, 0usize);
     let mut failure: Option<String> = None;
     for step in 1..=scene.steps {
-        if let Some(p) = probe.as_mut() {
-            let system = sim.system();
-            p.begin_step(&system.positions, &system.velocities, scene.dt);
-        }
         match sim.step() {
             Ok(s) => {
-                if let Some(p) = &probe {
-                    let gap = p
-                        .distances(&sim.system().positions)
-                        .fold(f64::INFINITY, f64::min);
+                if let Some(gap) =
+                    scene.closest_collider_distance(&sim.system().positions, sim.time())
+                {
                     closest = closest.min(gap);
                 }
                 newton += s.newton_iterations;
@@ -219,8 +213,8 @@ pub fn run(args: RunArgs) -> Result<()> {
             "energy_initial": e0,
             "energy_final": e1,
             "energy_drift": drift,
-            "closest_collider_distance": probe.as_ref().map(|_| closest),
-            "contact_distance": probe.as_ref().map(|_| scene.contact_distance),
+            "closest_collider_distance": contact.then_some(closest),
+            "contact_distance": contact.then_some(scene.contact_distance),
         });
         let mut f = AtomicFile::create(&dir.join("summary.json"))?;
         serde_json::to_writer_pretty(f.writer(), &summary).context("cannot write summary.json")?;
@@ -242,7 +236,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             e1,
             drift
         );
-        if probe.is_some() {
+        if contact {
             say!(
                 "closest approach to a collider: {closest:.3e} m (barrier range d̂ = {:e} m)",
                 scene.contact_distance
