@@ -71,6 +71,9 @@ pub struct ClothSpec {
     pub orientation: Orientation,
     /// position of vertex (0, 0), m (default the origin)
     pub origin: [f64; 3],
+    /// initial angular velocity about the vertical axis through the cloth's centre, rad/s
+    /// (default 0): every vertex starts with `v = ω ŷ × (x − c)`
+    pub spin: f64,
 }
 
 impl Default for ClothSpec {
@@ -86,6 +89,7 @@ impl Default for ClothSpec {
             pinned: Pinning::Corners,
             orientation: Orientation::Horizontal,
             origin: [0.0; 3],
+            spin: 0.0,
         }
     }
 }
@@ -143,6 +147,9 @@ impl ClothSpec {
         if self.origin.iter().any(|v| !v.is_finite()) {
             return Err(setting("cloth.origin", "must be finite".into()));
         }
+        if !self.spin.is_finite() {
+            return Err(setting("cloth.spin", "must be finite".into()));
+        }
         if let Pinning::Vertices(list) = &self.pinned {
             if let Some(v) = list.iter().find(|&&v| v >= n * n) {
                 return Err(setting(
@@ -182,6 +189,11 @@ impl ClothSpec {
         let vertex_mass = self.mass / (n * n) as f64;
         let mut system = System::new();
         let o = self.origin;
+        let half = self.size / 2.0;
+        let center = match self.orientation {
+            Orientation::Horizontal => [o[0] + half, o[1], o[2] + half],
+            Orientation::Hanging => [o[0] + half, o[1] - half, o[2]],
+        };
         for j in 0..n {
             for i in 0..n {
                 let (a, b) = (i as f64 * spacing, j as f64 * spacing);
@@ -189,7 +201,10 @@ impl ClothSpec {
                     Orientation::Horizontal => [o[0] + a, o[1], o[2] + b],
                     Orientation::Hanging => [o[0] + a, o[1] - b, o[2]],
                 };
-                system.add_node(p, [0.0; 3], vertex_mass, pinned[index(i, j)])?;
+                // ω ŷ × r = ω (r_z, 0, −r_x)
+                let (rx, rz) = (p[0] - center[0], p[2] - center[2]);
+                let v = [self.spin * rz, 0.0, -self.spin * rx];
+                system.add_node(p, v, vertex_mass, pinned[index(i, j)])?;
             }
         }
         let scale = rest_size / self.size;

@@ -375,6 +375,7 @@ impl Simulation {
                 quantity: "energy",
             });
         }
+        stats.timings.contact = self.energy.take_contact_time();
         stats.timings.total = start.elapsed();
         Ok(stats)
     }

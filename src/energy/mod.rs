@@ -22,7 +22,7 @@
 mod bending;
 mod contact;
 mod damping;
-mod friction;
+
 mod gravity;
 mod hinge;
 mod membrane;
@@ -31,7 +31,9 @@ mod spring;
 mod triplets;
 
 pub use bending::{DihedralBending, QuadraticBending};
-pub use contact::{Collider, Contact, ContactSettings, Shape};
+pub use contact::{
+    Collider, Contact, ContactSettings, Crossing, MeshError, Shape, SurfaceCheck, TriangleMesh,
+};
 pub use damping::{Damping, DampingCoefficients};
 pub use gravity::Gravity;
 pub use membrane::{Membrane, MembraneMaterial};
@@ -224,6 +226,13 @@ pub trait Energy: Send + Sync {
         false
     }
 
+    /// Wall time the term spent finding and sweeping contact pairs (broad phase and CCD) since
+    /// the last call; the step reports it as `contact_ms`, a part of assembly and line search.
+    /// Default: none.
+    fn take_contact_time(&self) -> std::time::Duration {
+        std::time::Duration::ZERO
+    }
+
     /// The uniform acceleration this term applies to every node, if it is gravity-like
     /// (`E = −Σ mᵢ g·xᵢ`), m/s². The `predictor-with-gravity` initial guess reads the scene's
     /// gravity from here, so it is declared once, as an energy term.
@@ -394,5 +403,9 @@ impl Energy for EnergySet {
             changed |= t.stiffen(x);
         }
         changed
+    }
+
+    fn take_contact_time(&self) -> std::time::Duration {
+        self.terms.iter().map(|t| t.take_contact_time()).sum()
     }
 }

@@ -4,6 +4,7 @@ use super::error::{field, SceneError};
 use super::{BendingModel, Scene};
 use crate::energy::{
     Contact, Damping, DihedralBending, EnergySet, Gravity, Membrane, QuadraticBending, Springs,
+    SurfaceCheck,
 };
 use crate::integrator::Method;
 use crate::solver::SolverSettings;
@@ -55,7 +56,7 @@ impl Scene {
         if self.gravity.iter().any(|g| g.abs() > 0.0) {
             e.push(Gravity::new(self.gravity, &self.system.masses));
         }
-        if !self.colliders.is_empty() {
+        if self.has_contact() {
             let free = self.system.free_nodes();
             let heaviest = free
                 .iter()
@@ -63,17 +64,37 @@ impl Scene {
                 .fold(0.0, f64::max);
             let dhat = self.contact.distance;
             let kappa = Contact::stiffness_rule(heaviest, self.gravity, dhat);
-            e.push(
-                Contact::new(self.colliders.clone(), free, dhat, kappa)
-                    .with_stick_velocity(self.contact.stick_velocity)
-                    .with_masses(&self.system.masses),
-            );
+            let mut contact = Contact::new(self.colliders.clone(), free, dhat, kappa)
+                .with_stick_velocity(self.contact.stick_velocity)
+                .with_masses(&self.system.masses);
+            if !self.triangles.is_empty() {
+                contact = contact.with_surface(
+                    &self.triangles,
+                    &self.rest_positions,
+                    self.contact.self_contact,
+                    self.contact.self_friction,
+                );
+            }
+            e.push(contact);
         }
         Ok(e)
     }
 
-    /// The smallest signed distance of any free node at positions `x` (full) from any collider
-    /// where it is at time `t` (s), m; `None` without colliders.
+    /// Whether the scene has contact: colliders, or a cloth in contact with itself.
+    pub fn has_contact(&self) -> bool {
+        !self.colliders.is_empty() || self.contact.self_contact
+    }
+
+    /// A checker of the cloth's surface for the smallest distance between non-adjacent
+    /// primitives ([`SurfaceCheck::closest`]); `None` without a cloth.
+    pub fn surface_check(&self) -> Option<SurfaceCheck> {
+        (!self.triangles.is_empty())
+            .then(|| SurfaceCheck::new(&self.triangles, &self.rest_positions))
+    }
+
+    /// The smallest gap of any free node at positions `x` (full) from any collider where it is
+    /// at time `t` (s), m ([`Collider::gap`](crate::energy::Collider::gap): signed for planes and spheres, the distance to
+    /// the surface for meshes); `None` without colliders.
     pub fn closest_collider_distance(&self, x: &[f64], t: f64) -> Option<f64> {
         if self.colliders.is_empty() {
             return None;
@@ -83,7 +104,7 @@ impl Scene {
             .filter(|&i| !fixed[i])
             .flat_map(|i| {
                 let p = nalgebra::Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]);
-                self.colliders.iter().map(move |c| c.signed_distance(&p, t))
+                self.colliders.iter().map(move |c| c.gap(&p, t))
             })
             .fold(f64::INFINITY, f64::min);
         Some(closest)
@@ -119,16 +140,21 @@ impl Scene {
     /// or if the scene has colliders and the method cannot keep its end positions outside them
     /// ([`Method::solves_for_end_positions`]).
     pub fn simulation(&self) -> Result<Simulation, SceneError> {
-        if !self.colliders.is_empty() && !self.method.solves_for_end_positions() {
+        if self.has_contact() && !self.method.solves_for_end_positions() {
             let why = if self.method.is_explicit() {
                 "an explicit rule has no line search to keep vertices outside colliders"
             } else {
                 "its end positions are extrapolated past the solved point, and can cross a collider"
             };
+            let with = if self.colliders.is_empty() {
+                "self-contact"
+            } else {
+                "colliders"
+            };
             return Err(field(
                 "integrator.method",
                 format!(
-                    "{} cannot be used with colliders: {why}; use backward-euler or bdf2",
+                    "{} cannot be used with {with}: {why}; use backward-euler or bdf2",
                     self.method.name()
                 ),
             ));

@@ -1,7 +1,7 @@
 //! The built-in scenes, compiled into the binary.
 
 /// The built-in scenes: `(name, TOML source)`.
-pub const BUILTIN: [(&str, &str); 10] = [
+pub const BUILTIN: [(&str, &str); 12] = [
     ("cloth", include_str!("../../scenes/cloth.toml")),
     ("chain", include_str!("../../scenes/chain.toml")),
     (
@@ -30,7 +30,15 @@ pub const BUILTIN: [(&str, &str); 10] = [
         include_str!("../../scenes/stiff-cloth-springs.toml"),
     ),
     ("bench-cloth", include_str!("../../scenes/bench-cloth.toml")),
+    ("cloth-pile", include_str!("../../scenes/cloth-pile.toml")),
+    ("drape", include_str!("../../scenes/drape.toml")),
 ];
+
+/// The files the built-in scenes name, by name: `(name, contents)`.
+pub(crate) const FILES: [(&str, &[u8]); 1] = [(
+    "mannequin.obj",
+    include_bytes!("../../scenes/mannequin.obj"),
+)];
 
 /// The TOML source of a built-in scene.
 pub fn builtin(name: &str) -> Option<&'static str> {

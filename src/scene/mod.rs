@@ -25,6 +25,8 @@ use crate::integrator::Method;
 use crate::solver::SolverSettings;
 use crate::System;
 use error::{field, locate};
+use schema::Files;
+use std::path::Path;
 
 /// A validated scene: the system, its springs, how to integrate it and how to solve each step.
 #[derive(Clone, Debug, PartialEq)]
@@ -86,15 +88,35 @@ pub enum BendingModel {
 }
 
 impl Scene {
-    /// Parses and validates a scene from bytes (checking the encoding first).
+    /// Parses and validates a scene from bytes (checking the encoding first); the files it
+    /// names are read relative to the current directory.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, SceneError> {
+        Self::from_bytes_in(bytes, Path::new("."))
+    }
+
+    /// Parses and validates a scene from bytes, reading the files it names (mesh colliders)
+    /// relative to `dir` — the scene file's directory.
+    pub fn from_bytes_in(bytes: &[u8], dir: &Path) -> Result<Self, SceneError> {
         let text = std::str::from_utf8(bytes).map_err(|e| SceneError::Encoding {
             byte: e.valid_up_to(),
         })?;
-        Self::parse(text)
+        Self::parse_with(text, Files::Dir(dir))
     }
 
-    /// Parses and validates a scene.
+    /// The built-in scene `name`, parsed, with the files shipped with it; `None` if there is
+    /// no such scene.
+    ///
+    /// ```
+    /// use optistep::scene::Scene;
+    /// let s = Scene::builtin("drape").unwrap().unwrap();
+    /// assert_eq!(s.colliders.len(), 2);
+    /// ```
+    pub fn builtin(name: &str) -> Option<Result<Self, SceneError>> {
+        builtin(name).map(|text| Self::parse_with(text, Files::Builtin))
+    }
+
+    /// Parses and validates a scene; the files it names are read relative to the current
+    /// directory.
     ///
     /// ```
     /// use optistep::scene::Scene;
@@ -104,6 +126,10 @@ impl Scene {
     /// assert_eq!(e.to_string(), "integrator.dt: must be finite and > 0 s, got -1");
     /// ```
     pub fn parse(text: &str) -> Result<Self, SceneError> {
+        Self::parse_with(text, Files::Dir(Path::new(".")))
+    }
+
+    fn parse_with(text: &str, files: Files) -> Result<Self, SceneError> {
         let raw: schema::RawScene = toml::from_str(text).map_err(|e| {
             let (line, column, field) = e.span().map_or((1, 1, None), |s| locate(text, s.start));
             SceneError::Syntax {
@@ -113,7 +139,7 @@ impl Scene {
                 message: e.message().trim().replace('\n', " "),
             }
         })?;
-        let scene = raw.into_scene()?;
+        let scene = raw.into_scene(files)?;
         scene.validate()?;
         Ok(scene)
     }
@@ -145,8 +171,10 @@ mod tests {
 
     #[test]
     fn builtins_parse() {
-        for (name, text) in BUILTIN {
-            let s = Scene::parse(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        for (name, _) in BUILTIN {
+            let s = Scene::builtin(name)
+                .expect("listed")
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(s.name, name);
             s.simulation().unwrap();
         }

@@ -7,6 +7,7 @@ use super::{Bending, BendingModel, Scene};
 use crate::cloth::{ClothSpec, Orientation, Pinning};
 use crate::energy::{
     Collider, ContactSettings, DampingCoefficients, MembraneMaterial, Shape, Spring, Springs,
+    TriangleMesh,
 };
 use crate::integrator::Method;
 use crate::solver::{
@@ -44,6 +45,8 @@ struct RawDamping {
 struct RawContact {
     distance: Option<f64>,
     stick_velocity: Option<f64>,
+    self_contact: Option<bool>,
+    self_friction: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -57,6 +60,38 @@ struct RawCollider {
     friction: Option<f64>,
     velocity: Option<[f64; 3]>,
     path: Option<Vec<[f64; 4]>>,
+    file: Option<String>,
+}
+
+/// Where the files a scene names (`colliders[i].file`) are read from.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Files<'a> {
+    /// relative to this directory (the scene file's)
+    Dir(&'a std::path::Path),
+    /// the files shipped with the built-in scenes
+    Builtin,
+}
+
+impl Files<'_> {
+    fn read(&self, name: &str) -> Result<Vec<u8>, String> {
+        match self {
+            Files::Dir(dir) => {
+                let path = dir.join(name);
+                std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))
+            }
+            Files::Builtin => super::builtin::FILES
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, b)| b.to_vec())
+                .ok_or_else(|| {
+                    let names: Vec<&str> = super::builtin::FILES.iter().map(|f| f.0).collect();
+                    format!(
+                        "no file {name} is shipped with the built-in scenes (they have: {})",
+                        names.join(", ")
+                    )
+                }),
+        }
+    }
 }
 
 /// The `[integrator]` keys as written, each optional: from a scene file or the command line's
@@ -157,6 +192,7 @@ struct RawCloth {
     area_density: Option<f64>,
     poisson_ratio: Option<f64>,
     thickness: Option<f64>,
+    spin: Option<f64>,
 }
 
 /// A count the schema holds as an integer: negative values cannot be one.
@@ -166,7 +202,7 @@ fn count(name: &str, v: i64) -> Result<usize, SceneError> {
 
 impl RawScene {
     /// The scene this file describes, its names resolved; not yet range-checked.
-    pub(crate) fn into_scene(self) -> Result<Scene, SceneError> {
+    pub(crate) fn into_scene(self, files: Files) -> Result<Scene, SceneError> {
         let (mut method, mut dt, mut steps) = (Method::BackwardEuler, 0.01, 100);
         self.integrator
             .unwrap_or_default()
@@ -288,13 +324,15 @@ impl RawScene {
             stick_velocity: raw_contact
                 .stick_velocity
                 .unwrap_or(defaults.stick_velocity),
+            self_contact: raw_contact.self_contact.unwrap_or(defaults.self_contact),
+            self_friction: raw_contact.self_friction.unwrap_or(defaults.self_friction),
         };
         let colliders = self
             .colliders
             .unwrap_or_default()
             .into_iter()
             .enumerate()
-            .map(|(i, c)| c.into_collider(i))
+            .map(|(i, c)| c.into_collider(i, files))
             .collect::<Result<Vec<_>, _>>()?;
         let raw_damping = self.damping.unwrap_or_default();
         let damping = DampingCoefficients {
@@ -491,12 +529,13 @@ impl RawCloth {
             pinned,
             orientation,
             origin: self.origin.unwrap_or(d.origin),
+            spin: self.spin.unwrap_or(d.spin),
         })
     }
 }
 
 impl RawCollider {
-    fn into_collider(self, i: usize) -> Result<Collider, SceneError> {
+    fn into_collider(self, i: usize, files: Files) -> Result<Collider, SceneError> {
         let key = |f: &str| format!("colliders[{i}].{f}");
         let kind = self.kind.as_str();
         let required = |f: &str, v: Option<[f64; 3]>| -> Result<Vector3<f64>, SceneError> {
@@ -521,16 +560,47 @@ impl RawCollider {
                     .radius
                     .ok_or_else(|| field(key("radius"), "required for a sphere"))?,
             },
+            "mesh" => {
+                let name = self
+                    .file
+                    .as_deref()
+                    .ok_or_else(|| field(key("file"), "required for a mesh (an OBJ file)"))?;
+                let bytes = files.read(name).map_err(|e| field(key("file"), e))?;
+                let mesh = TriangleMesh::from_obj(name, &bytes)
+                    .map_err(|e| field(key("file"), e.to_string()))?;
+                Shape::Mesh(std::sync::Arc::new(mesh))
+            }
             k => {
                 return Err(crate::error::unknown_name(
                     &key("kind"),
                     "collider",
                     k,
-                    &["plane", "sphere"],
+                    &["plane", "sphere", "mesh"],
                 )
                 .into())
             }
         };
+        // A key that belongs to another kind is a mistake, not something to ignore.
+        let foreign = match kind {
+            "plane" => [
+                ("center", self.center.is_some()),
+                ("radius", self.radius.is_some()),
+                ("file", self.file.is_some()),
+            ],
+            "sphere" => [
+                ("point", self.point.is_some()),
+                ("normal", self.normal.is_some()),
+                ("file", self.file.is_some()),
+            ],
+            _ => [
+                ("point", self.point.is_some()),
+                ("normal", self.normal.is_some()),
+                ("center", self.center.is_some() || self.radius.is_some()),
+            ],
+        };
+        if let Some((k, _)) = foreign.iter().find(|f| f.1) {
+            return Err(field(key(k), format!("does not apply to a {kind}")));
+        }
         let mut path = Vec::new();
         if let Some(keys) = self.path {
             if self.velocity.is_some() {

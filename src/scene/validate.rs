@@ -3,7 +3,7 @@
 
 use super::error::{field, in_table, SceneError};
 use super::Scene;
-use crate::energy::Collider;
+use crate::energy::{Collider, Crossing, Shape, SurfaceCheck};
 use crate::integrator::check_time_step;
 use crate::System;
 
@@ -29,7 +29,67 @@ impl Scene {
         for (i, c) in self.colliders.iter().enumerate() {
             c.validate(i)?;
         }
-        check_outside(&self.system, &self.colliders, self.cloth.is_some())
+        check_outside(&self.system, &self.colliders, self.cloth.is_some())?;
+        self.check_surface()
+    }
+
+    /// With triangle contact, the cloth must start with no edge through a triangle — its own
+    /// (with self-contact) or a mesh collider's — and no edge through a sphere collider.
+    fn check_surface(&self) -> Result<(), SceneError> {
+        if self.triangles.is_empty() || !self.has_contact() {
+            return Ok(());
+        }
+        let x = &self.system.positions;
+        let meshes = self
+            .colliders
+            .iter()
+            .any(|c| matches!(c.shape, Shape::Mesh(_)));
+        if self.contact.self_contact || meshes {
+            let check = SurfaceCheck::new(&self.triangles, &self.rest_positions)
+                .with_colliders(&self.colliders, 0.0);
+            let crossing = check
+                .crossings(x)
+                .into_iter()
+                .find(|c| self.contact.self_contact || !matches!(c, Crossing::Cloth { .. }));
+            match crossing {
+                Some(c @ Crossing::Cloth { .. }) => {
+                    return Err(field(
+                        "contact.self_contact",
+                        format!("the cloth starts self-intersecting: {c}"),
+                    ))
+                }
+                Some(
+                    c @ (Crossing::ClothEdge { collider, .. }
+                    | Crossing::ColliderEdge { collider, .. }),
+                ) => {
+                    return Err(field(
+                        format!("colliders[{collider}]"),
+                        format!("the cloth starts intersecting the mesh: {c}"),
+                    ))
+                }
+                None => {}
+            }
+        }
+        for (j, c) in self.colliders.iter().enumerate() {
+            let Shape::Sphere { center, radius } = c.shape else {
+                continue;
+            };
+            let center = center + c.offset(0.0);
+            for t in &self.triangles {
+                for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                    let (pa, pb) = (self.system.position(a), self.system.position(b));
+                    let d = pb - pa;
+                    let s = ((center - pa).dot(&d) / d.norm_squared().max(1e-300)).clamp(0.0, 1.0);
+                    if (pa + d * s - center).norm() <= radius {
+                        return Err(field(
+                            format!("colliders[{j}]"),
+                            format!("cloth edge ({a}, {b}) starts through the sphere"),
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 }
 

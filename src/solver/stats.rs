@@ -59,6 +59,9 @@ pub struct Timings {
     pub solve: Duration,
     /// line search
     pub line_search: Duration,
+    /// finding and sweeping contact pairs (broad phase and CCD): a part of assembly and line
+    /// search, not a stage of its own
+    pub contact: Duration,
     /// the whole step
     pub total: Duration,
 }

@@ -197,14 +197,19 @@ enum Command {
 /// Loads a scene from a file, or a built-in scene by name.
 pub fn load_scene(spec: &str, overrides: &Overrides) -> Result<Scene> {
     let path = Path::new(spec);
-    let (origin, parsed) = if !path.exists() && scene::builtin(spec).is_some() {
-        (
-            format!("built-in scene `{spec}`"),
-            Scene::parse(scene::builtin(spec).unwrap_or_default()),
-        )
+    let builtin = if path.exists() {
+        None
     } else {
-        let bytes = std::fs::read(path).with_context(|| format!("cannot read {spec}"))?;
-        (spec.to_string(), Scene::from_bytes(&bytes))
+        Scene::builtin(spec)
+    };
+    let (origin, parsed) = match builtin {
+        Some(parsed) => (format!("built-in scene `{spec}`"), parsed),
+        None => {
+            let bytes = std::fs::read(path).with_context(|| format!("cannot read {spec}"))?;
+            // Files the scene names are relative to its directory.
+            let dir = path.parent().unwrap_or(Path::new("."));
+            (spec.to_string(), Scene::from_bytes_in(&bytes, dir))
+        }
     };
     let mut scene = parsed.map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
     apply(&mut scene, overrides).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
@@ -269,8 +274,11 @@ fn scenes() -> Result<()> {
         .max()
         .unwrap_or(4);
     say!("{:<width$}  description", "name");
-    for (name, text) in scene::BUILTIN {
-        let s = Scene::parse(text)?;
+    for (name, _) in scene::BUILTIN {
+        let Some(s) = Scene::builtin(name) else {
+            continue;
+        };
+        let s = s?;
         say!("{name:<width$}  {}", s.description);
     }
     Ok(())

@@ -32,7 +32,7 @@ pub fn write_states(w: &mut impl Write, step: usize, time: f64, s: &System) -> R
     Ok(())
 }
 
-pub const STATS_HEADER: &str = "step,time,status,newton_iterations,ls_evaluations,factorizations,symbolic_factorizations,regularizations,gradient_fallbacks,line_search_failures,criterion,step_residual,gradient_residual,energy,assembly_ms,factorization_ms,solve_ms,line_search_ms,total_ms,message";
+pub const STATS_HEADER: &str = "step,time,status,newton_iterations,ls_evaluations,factorizations,symbolic_factorizations,regularizations,gradient_fallbacks,line_search_failures,criterion,step_residual,gradient_residual,energy,assembly_ms,factorization_ms,solve_ms,line_search_ms,total_ms,contact_ms,message";
 
 pub fn write_stats(w: &mut impl Write, s: &StepStats) -> Result<()> {
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
@@ -43,7 +43,7 @@ pub fn write_stats(w: &mut impl Write, s: &StepStats) -> Result<()> {
     };
     writeln!(
         w,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}",
         s.step,
         Num(s.time),
         s.status.name(),
@@ -63,6 +63,7 @@ pub fn write_stats(w: &mut impl Write, s: &StepStats) -> Result<()> {
         ms(t.solve),
         ms(t.line_search),
         ms(t.total),
+        ms(t.contact),
         optistep::io::csv_field(message)
     )?;
     Ok(())
@@ -71,7 +72,7 @@ pub fn write_stats(w: &mut impl Write, s: &StepStats) -> Result<()> {
 pub fn write_failure(w: &mut impl Write, step: usize, time: f64, message: &str) -> Result<()> {
     writeln!(
         w,
-        "{step},{},failed,,,,,,,,none,,,,,,,,,{}",
+        "{step},{},failed,,,,,,,,none,,,,,,,,,,{}",
         Num(time),
         optistep::io::csv_field(message)
     )?;

@@ -81,8 +81,21 @@ fn collider_faces(
 ) {
     for c in colliders {
         let offset = c.offset(time);
-        match c.shape {
-            Shape::Plane { point, normal } => {
+        match &c.shape {
+            Shape::Mesh(m) => {
+                let v = m.vertices();
+                let grey = (0.72, 0.72, 0.75);
+                for t in m.triangles() {
+                    faces.push(Face {
+                        corners: t.map(|i| Vector3::from(v[i]) + offset),
+                        base: grey,
+                        back: grey,
+                        cull: m.is_closed(),
+                        bias: 0.0,
+                    });
+                }
+            }
+            &Shape::Plane { point, normal } => {
                 let a = if normal.x.abs() < 0.9 {
                     Vector3::x()
                 } else {
@@ -93,7 +106,7 @@ fn collider_faces(
                 let p = point + offset;
                 ground.push([p + t1 + t2, p + t1 - t2, p - t1 - t2, p - t1 + t2]);
             }
-            Shape::Sphere { center, radius } => {
+            &Shape::Sphere { center, radius } => {
                 let (nu, nv) = (24, 12);
                 let at = |i: usize, j: usize| {
                     let (th, ph) = (

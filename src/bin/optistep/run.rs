@@ -188,6 +188,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     // Closest approach of any free vertex to any collider over the run, m.
     let contact = !scene.colliders.is_empty();
     let mut closest = f64::INFINITY;
+    // Closest approach of two cloth primitives sharing no vertex, in a cloth scene with contact.
+    let surface = scene.has_contact().then(|| scene.surface_check()).flatten();
+    let mut closest_self = surface
+        .as_ref()
+        .map_or(f64::INFINITY, |c| c.closest(&sim.system().positions));
     let e0 = sim.total_energy();
     let start = Instant::now();
     let (mut newton, mut ls, mut numeric, mut symbolic, mut unconverged) =
@@ -201,6 +206,9 @@ pub fn run(args: RunArgs) -> Result<()> {
                     scene.closest_collider_distance(&sim.system().positions, sim.time())
                 {
                     closest = closest.min(gap);
+                }
+                if let Some(c) = &surface {
+                    closest_self = closest_self.min(c.closest(&sim.system().positions));
                 }
                 newton += s.newton_iterations;
                 ls += s.ls_evaluations;
@@ -313,6 +321,8 @@ pub fn run(args: RunArgs) -> Result<()> {
             "energy_final": e1,
             "energy_drift": drift,
             "closest_collider_distance": contact.then_some(closest),
+            "closest_self_distance": surface.is_some().then_some(closest_self),
+            "self_contact": scene.contact.self_contact,
             "contact_distance": contact.then_some(scene.contact.distance),
         });
         let mut f = OutputFile::create(&dir.join("summary.json"))?;
@@ -340,6 +350,14 @@ pub fn run(args: RunArgs) -> Result<()> {
                 "closest approach to a collider: {closest:.3e} m (barrier range d̂ = {:e} m)",
                 scene.contact.distance
             );
+        }
+        if surface.is_some() {
+            let how = if scene.contact.self_contact {
+                "self-contact on"
+            } else {
+                "self-contact off: the cloth may pass through itself"
+            };
+            tell!("closest approach of two non-adjacent cloth primitives: {closest_self:.3e} m ({how})");
         }
         if let Some(dir) = &out {
             tell!("wrote {}", dir.display());

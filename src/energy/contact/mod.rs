@@ -1,18 +1,37 @@
 //! Contact with static (or prescribed-motion) colliders as a barrier in the incremental
 //! potential, with the line search filtered so that no vertex ever crosses a collider.
 
-use super::friction::{LaggedPair, Smoothing};
+mod broad;
+mod ccd;
+mod distance;
+mod friction;
+mod jet;
+mod mesh;
+mod obstacle;
+mod pairs;
+
+pub use obstacle::{MeshError, TriangleMesh};
+
 use super::{Energy, HessianMode, HessianTriplets, StepContext};
 use crate::error::ModelError;
+use friction::{LaggedPair, Smoothing};
+use mesh::{MeshContact, Surface};
 use nalgebra::{Matrix3, Vector3};
+use std::sync::Arc;
+use std::time::Duration;
 
-/// The contact settings of a scene: the barrier's range and friction's stick velocity.
+/// The contact settings of a scene: the barrier's range, friction's stick velocity, and
+/// whether the cloth collides with itself.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContactSettings {
     /// `d̂`, m: the barrier acts within this distance (default 1e-3)
     pub distance: f64,
     /// `ε_v`, m/s: friction treats slower slips as sticking (default 1e-3)
     pub stick_velocity: f64,
+    /// point–triangle and edge–edge barriers between the cloth's own primitives (default off)
+    pub self_contact: bool,
+    /// Coulomb friction coefficient of self-contact, ≥ 0 (default 0)
+    pub self_friction: f64,
 }
 
 impl Default for ContactSettings {
@@ -20,13 +39,22 @@ impl Default for ContactSettings {
         Self {
             distance: 1e-3,
             stick_velocity: 1e-3,
+            self_contact: false,
+            self_friction: 0.0,
         }
     }
 }
 
 impl ContactSettings {
-    /// Both finite and positive; the error names `contact.distance` or `contact.stick_velocity`.
+    /// `distance` and `stick_velocity` finite and positive, `self_friction` finite and ≥ 0;
+    /// the error names the key (`contact.distance`, …).
     pub fn validate(&self) -> Result<(), ModelError> {
+        if !(self.self_friction.is_finite() && self.self_friction >= 0.0) {
+            return Err(ModelError::Setting {
+                setting: "contact.self_friction".into(),
+                problem: format!("must be finite and >= 0, got {}", self.self_friction),
+            });
+        }
         for (setting, v, unit) in [
             ("contact.distance", self.distance, "m"),
             ("contact.stick_velocity", self.stick_velocity, "m/s"),
@@ -42,8 +70,8 @@ impl ContactSettings {
     }
 }
 
-/// A collider: the half-space or ball that vertices must stay out of.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// A collider: the half-space, ball or triangle mesh the cloth must stay out of.
+#[derive(Clone, Debug, PartialEq)]
 pub enum Shape {
     /// The plane through `point` with unit `normal` pointing to the allowed side.
     Plane {
@@ -59,6 +87,9 @@ pub enum Shape {
         /// radius, m (> 0)
         radius: f64,
     },
+    /// A triangle mesh (in the collider's frame, moved by its motion): cloth vertices stay
+    /// off its faces, its vertices off the cloth's faces, and edges off edges.
+    Mesh(Arc<TriangleMesh>),
 }
 
 /// A collider and its prescribed motion: at time `t` the shape is translated by
@@ -130,8 +161,8 @@ impl Collider {
             })
         };
         let finite = |v: &Vector3<f64>| v.iter().all(|c| c.is_finite());
-        match self.shape {
-            Shape::Plane { point, normal } => {
+        match &self.shape {
+            &Shape::Plane { point, normal } => {
                 if !finite(&point) {
                     return bad("point".into(), "must be finite".into());
                 }
@@ -139,7 +170,7 @@ impl Collider {
                     return bad("normal".into(), "must be a unit vector".into());
                 }
             }
-            Shape::Sphere { center, radius } => {
+            &Shape::Sphere { center, radius } => {
                 if !finite(&center) {
                     return bad("center".into(), "must be finite".into());
                 }
@@ -150,6 +181,8 @@ impl Collider {
                     );
                 }
             }
+            // Checked when it was made (TriangleMesh::new).
+            Shape::Mesh(_) => {}
         }
         if !(self.friction.is_finite() && self.friction >= 0.0) {
             return bad(
@@ -177,18 +210,46 @@ impl Collider {
     }
 
     /// Signed distance of the point `x` from the collider where it is at time `t` (s), m:
-    /// positive on the allowed side.
+    /// positive on the allowed side. For a mesh, the distance to its surface, negative inside
+    /// a closed mesh (by the winding number; an open mesh has no inside).
     pub fn signed_distance(&self, x: &Vector3<f64>, t: f64) -> f64 {
-        self.distance(x, &self.offset(t)).0
+        match &self.shape {
+            Shape::Mesh(m) => {
+                let p = x - self.offset(t);
+                let p = [p[0], p[1], p[2]];
+                let d = m.distance(&p);
+                if m.is_closed() && m.winding_number(&p) > 0.5 {
+                    -d
+                } else {
+                    d
+                }
+            }
+            _ => self.distance(x, &self.offset(t)).0,
+        }
     }
 
-    /// Signed distance of `x` with the collider moved by `offset`, its gradient and Hessian.
+    /// The gap of `x` from the collider at time `t`, m: the signed distance for a plane or a
+    /// sphere, the distance to the surface for a mesh (which the cloth never crosses, so it
+    /// is outside whenever it started outside).
+    pub fn gap(&self, x: &Vector3<f64>, t: f64) -> f64 {
+        match &self.shape {
+            Shape::Mesh(m) => {
+                let p = x - self.offset(t);
+                m.distance(&[p[0], p[1], p[2]])
+            }
+            _ => self.distance(x, &self.offset(t)).0,
+        }
+    }
+
+    /// Signed distance of `x` with the collider moved by `offset`, its gradient and Hessian;
+    /// a mesh is handled by the triangle pairs, and here is infinitely far.
     fn distance(
         &self,
         x: &Vector3<f64>,
         offset: &Vector3<f64>,
     ) -> (f64, Vector3<f64>, Matrix3<f64>) {
         match self.shape {
+            Shape::Mesh(_) => (f64::INFINITY, Vector3::zeros(), Matrix3::zeros()),
             Shape::Plane { point, normal } => {
                 (normal.dot(&(x - point - offset)), normal, Matrix3::zeros())
             }
@@ -211,6 +272,7 @@ impl Collider {
     /// Largest `α ∈ [0, 1]` with `x + α dx` on the allowed side, or 1 if it never leaves it.
     fn time_of_impact(&self, x: &Vector3<f64>, dx: &Vector3<f64>, offset: &Vector3<f64>) -> f64 {
         match self.shape {
+            Shape::Mesh(_) => 1.0,
             Shape::Plane { point, normal } => {
                 let d0 = normal.dot(&(x - point - offset));
                 let rate = normal.dot(dx);
@@ -234,6 +296,160 @@ impl Collider {
                 }
                 // smaller root, in the cancellation-free form c / (−b + √disc)
                 (c / (-b + disc.sqrt())).clamp(0.0, 1.0)
+            }
+        }
+    }
+}
+
+/// The geometry of a cloth surface checked from outside the solver: the smallest distance of
+/// any two primitives that share no vertex (reported per run as `closest_self_distance`), and
+/// edges crossing triangles (a scene's start is refused with one).
+///
+/// ```
+/// use optistep::energy::SurfaceCheck;
+/// // Two unit triangles 3 mm apart, one above the other.
+/// let triangles = [[0, 1, 2], [3, 4, 5]];
+/// let x = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+///          0.2, 0.2, 3e-3, 1.2, 0.2, 3e-3, 0.2, 1.2, 3e-3];
+/// let check = SurfaceCheck::new(&triangles, &x);
+/// assert!((check.closest(&x) - 3e-3).abs() < 1e-12);
+/// assert!(check.crossing(&x).is_none());
+/// ```
+#[derive(Clone, Debug)]
+pub struct SurfaceCheck {
+    mesh: MeshContact,
+    reach: f64,
+}
+
+/// An edge through a triangle (node indices; a collider's vertices by their index in its mesh).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Crossing {
+    /// a cloth edge through a cloth triangle it shares no vertex with
+    Cloth {
+        /// the edge's nodes
+        edge: [usize; 2],
+        /// the triangle's nodes
+        triangle: [usize; 3],
+    },
+    /// a cloth edge through a triangle of mesh collider `collider`
+    ClothEdge {
+        /// the edge's nodes
+        edge: [usize; 2],
+        /// index of the collider
+        collider: usize,
+        /// the triangle's vertices in the collider's mesh
+        triangle: [usize; 3],
+    },
+    /// an edge of mesh collider `collider` through a cloth triangle
+    ColliderEdge {
+        /// index of the collider
+        collider: usize,
+        /// the edge's vertices in the collider's mesh
+        edge: [usize; 2],
+        /// the triangle's nodes
+        triangle: [usize; 3],
+    },
+}
+
+impl std::fmt::Display for Crossing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Crossing::Cloth { edge, triangle } => write!(
+                f,
+                "cloth edge ({}, {}) crosses cloth triangle ({}, {}, {})",
+                edge[0], edge[1], triangle[0], triangle[1], triangle[2]
+            ),
+            Crossing::ClothEdge {
+                edge,
+                collider,
+                triangle,
+            } => write!(
+                f,
+                "cloth edge ({}, {}) crosses triangle ({}, {}, {}) of colliders[{collider}]",
+                edge[0], edge[1], triangle[0], triangle[1], triangle[2]
+            ),
+            Crossing::ColliderEdge {
+                collider,
+                edge,
+                triangle,
+            } => write!(
+                f,
+                "edge ({}, {}) of colliders[{collider}] crosses cloth triangle ({}, {}, {})",
+                edge[0], edge[1], triangle[0], triangle[1], triangle[2]
+            ),
+        }
+    }
+}
+
+impl SurfaceCheck {
+    /// The check of the cloth surface `triangles` with rest positions `rest` (full, flat).
+    pub fn new(triangles: &[[usize; 3]], rest: &[f64]) -> Self {
+        let cloth = Surface::new(triangles, rest);
+        let mean = cloth.edge_rest.iter().map(|l| l.sqrt()).sum::<f64>()
+            / cloth.edge_rest.len().max(1) as f64;
+        Self {
+            mesh: MeshContact::new(rest.len() / 3, cloth, true, 0.0),
+            reach: mean,
+        }
+    }
+
+    /// Adds the mesh colliders among `colliders`, where they are at time `t` (s), to the
+    /// crossings looked for.
+    pub fn with_colliders(mut self, colliders: &[Collider], t: f64) -> Self {
+        for (j, c) in colliders.iter().enumerate() {
+            if let Shape::Mesh(m) = &c.shape {
+                self.mesh.add_obstacle(j, m.vertices(), m.triangles());
+            }
+        }
+        let offsets: Vec<Vector3<f64>> = colliders.iter().map(|c| c.offset(t)).collect();
+        let still = vec![Vector3::zeros(); colliders.len()];
+        self.mesh.place(&offsets, &still);
+        self
+    }
+
+    /// The smallest distance between two primitives of the cloth (point–triangle, edge–edge)
+    /// that share no vertex at `x` (full), m: exact among pairs within one mean edge length
+    /// of each other (a cloth always has some), infinite with none.
+    pub fn closest(&self, x: &[f64]) -> f64 {
+        self.mesh.closest(x, self.reach, true)
+    }
+
+    /// The first edge crossing a triangle at `x`, if there is one.
+    pub fn crossing(&self, x: &[f64]) -> Option<Crossing> {
+        self.crossings(x).into_iter().next()
+    }
+
+    /// Every edge crossing a triangle at `x`.
+    pub fn crossings(&self, x: &[f64]) -> Vec<Crossing> {
+        self.mesh
+            .intersections(x)
+            .into_iter()
+            .map(|(e, t)| self.crossing_of(e, t))
+            .collect()
+    }
+
+    fn crossing_of(&self, e: [u32; 2], t: [u32; 3]) -> Crossing {
+        let nodes = self.mesh.nodes;
+        let node = |v: u32| v as usize;
+        if (e[0] as usize) >= nodes {
+            let (c, a) = self.mesh.obstacle_vertex(e[0]);
+            let (_, b) = self.mesh.obstacle_vertex(e[1]);
+            Crossing::ColliderEdge {
+                collider: c,
+                edge: [a, b],
+                triangle: t.map(node),
+            }
+        } else if (t[0] as usize) >= nodes {
+            let (c, _) = self.mesh.obstacle_vertex(t[0]);
+            Crossing::ClothEdge {
+                edge: e.map(node),
+                collider: c,
+                triangle: t.map(|v| self.mesh.obstacle_vertex(v).1),
+            }
+        } else {
+            Crossing::Cloth {
+                edge: e.map(node),
+                triangle: t.map(node),
             }
         }
     }
@@ -310,6 +526,17 @@ impl PartialEq for Stiffness {
 ///
 /// The Hessian pattern is one diagonal block per vertex, present whether or not it is in
 /// contact, so the symbolic factorisation survives contact changes.
+///
+/// Triangle contact ([`Contact::with_surface`]) adds the same barrier on the unsigned distance
+/// of primitive pairs: point–triangle and edge–edge pairs of the cloth with itself
+/// (`self_contact`) and with mesh colliders, and the cloth's edges and faces against spheres;
+/// edge–edge pairs are mollified near parallel (IPC's `ε×`), pairs sharing a vertex are never
+/// formed, and CCD (additive conservative advancement) caps every line-search step so that no
+/// pair closes more than nine tenths of its gap. Its pairs enter the load and in-Newton rules
+/// for `κ` like a vertex and a collider; friction on them (`self_friction`, the mesh or
+/// sphere collider's `μ`) is the same lagged law on the closest points' relative slip. Its
+/// Hessian pattern is the union of every pair that has been within `d̂`, so it grows (and
+/// costs a symbolic analysis) only when a new pair comes into range.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Contact {
     colliders: Vec<Collider>,
@@ -325,6 +552,8 @@ pub struct Contact {
     masses: Vec<f64>,
     /// friction pairs of this step, sorted by vertex slot
     lagged: Vec<LaggedPair>,
+    /// triangle pairs: self-contact, mesh colliders, the cloth's edges and faces on spheres
+    mesh: Option<MeshContact>,
 }
 
 impl Contact {
@@ -343,7 +572,88 @@ impl Contact {
             smoothing: Smoothing { epsilon: 1e-5 },
             masses: Vec::new(),
             lagged: Vec::new(),
+            mesh: None,
         }
+        .with_triangles(None, false, 0.0)
+    }
+
+    /// Adds triangle contact for the cloth surface `triangles` (node indices) with rest
+    /// positions `rest` (full, flat; its length fixes the node count): the cloth's edges and
+    /// faces against sphere colliders, its vertices, edges and faces against mesh colliders,
+    /// and, with `self_contact`, against each other with friction coefficient `self_friction`.
+    ///
+    /// ```
+    /// use optistep::energy::{Collider, Contact, Energy, Shape};
+    /// use nalgebra::Vector3;
+    /// // Two triangles 1 mm apart, one above the other; the barrier acts within 2 mm.
+    /// let triangles = [[0, 1, 2], [3, 4, 5]];
+    /// let x = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+    ///          0.2, 0.2, 1e-3, 1.2, 0.2, 1e-3, 0.2, 1.2, 1e-3];
+    /// let contact = Contact::new(vec![], (0..6).collect(), 2e-3, 1.0)
+    ///     .with_surface(&triangles, &x, true, 0.0);
+    /// assert!(contact.energy(&x) > 0.0);
+    /// // Moving the upper triangle down by 2 mm would cross: the step is cut to keep a tenth
+    /// // of the gap.
+    /// let mut dx = [0.0; 18];
+    /// for k in 3..6 { dx[3 * k + 2] = -2e-3; }
+    /// let alpha = contact.max_step_fraction(&x, &dx);
+    /// assert!(alpha > 0.0 && alpha <= 0.45);
+    /// ```
+    pub fn with_surface(
+        self,
+        triangles: &[[usize; 3]],
+        rest: &[f64],
+        self_contact: bool,
+        self_friction: f64,
+    ) -> Self {
+        self.with_triangles(Some((triangles, rest)), self_contact, self_friction)
+    }
+
+    /// (Re)builds triangle contact: over the nodes of `surface`'s rest positions, or, without
+    /// one, over the nodes up to the last in `nodes` (mesh colliders against vertices only).
+    fn with_triangles(
+        mut self,
+        surface: Option<(&[[usize; 3]], &[f64])>,
+        self_contact: bool,
+        self_friction: f64,
+    ) -> Self {
+        let (triangles, rest, count) = match surface {
+            Some((t, r)) => (t, r, r.len() / 3),
+            None => (
+                &[][..],
+                &[][..],
+                self.nodes.iter().max().map_or(0, |&m| m + 1),
+            ),
+        };
+        let cloth = Surface::new(triangles, rest);
+        let mut mesh = MeshContact::new(count, cloth, self_contact, self_friction);
+        let has_faces = !triangles.is_empty();
+        for (j, c) in self.colliders.iter().enumerate() {
+            match &c.shape {
+                Shape::Mesh(m) => mesh.add_obstacle(j, m.vertices(), m.triangles()),
+                Shape::Sphere { center, radius } if has_faces => {
+                    mesh.add_sphere(j, [center[0], center[1], center[2]], *radius);
+                }
+                _ => {}
+            }
+        }
+        mesh.collider_friction = self.colliders.iter().map(|c| c.friction).collect();
+        let motion: Vec<Vector3<f64>> = self.colliders.iter().map(|_| Vector3::zeros()).collect();
+        mesh.place(&self.offsets, &motion);
+        self.mesh = mesh.active().then_some(mesh);
+        self
+    }
+
+    /// Whether the cloth's triangles are in contact with each other.
+    pub fn self_contact(&self) -> bool {
+        self.mesh.as_ref().is_some_and(|m| m.self_contact)
+    }
+
+    /// The smallest distance of any triangle pair in range at `x`, m (infinite without any).
+    fn closest_pair(&self, x: &[f64]) -> f64 {
+        self.mesh
+            .as_ref()
+            .map_or(f64::INFINITY, |m| m.closest(x, self.dhat, false))
     }
 
     /// Sets the stick velocity `ε_v` (m/s) of friction's smoothing (default 1e-3 m/s).
@@ -371,9 +681,9 @@ impl Contact {
             .sum()
     }
 
-    /// Number of (vertex, collider) pairs with friction in the current step.
+    /// Number of pairs with friction in the current step.
     pub fn friction_pairs(&self) -> usize {
-        self.lagged.len()
+        self.lagged.len() + self.mesh.as_ref().map_or(0, |m| m.lagged.len())
     }
 
     /// The stiffness rule above for the heaviest free vertex and gravity `g`.
@@ -449,11 +759,18 @@ impl Energy for Contact {
                 e += self.barrier(c.distance(&p, o).0).0;
             }
         }
+        if let Some(m) = &self.mesh {
+            e += m.energy(x, self.dhat, self.kappa.get()) + m.friction(x, &self.smoothing);
+        }
         e + self.friction(x)
     }
 
     fn dissipation(&self, x: &[f64]) -> f64 {
         self.friction(x)
+            + self
+                .mesh
+                .as_ref()
+                .map_or(0.0, |m| m.friction(x, &self.smoothing))
     }
 
     fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
@@ -473,6 +790,10 @@ impl Energy for Contact {
             for k in 0..3 {
                 grad[3 * i + k] += g[k];
             }
+        }
+        if let Some(m) = &self.mesh {
+            m.add_gradient(x, grad, self.dhat, self.kappa.get());
+            m.add_friction_gradient(x, &self.smoothing, grad);
         }
     }
 
@@ -499,6 +820,16 @@ impl Energy for Contact {
             }
             out.push_block(i, i, &block);
         }
+        if let Some(m) = &self.mesh {
+            m.add_hessian(
+                x,
+                Some(mode),
+                self.dhat,
+                self.kappa.get(),
+                &self.smoothing,
+                out,
+            );
+        }
     }
 
     fn max_step_fraction(&self, x: &[f64], dx: &[f64]) -> f64 {
@@ -511,6 +842,9 @@ impl Energy for Contact {
                     alpha = alpha.min(0.9 * toi);
                 }
             }
+        }
+        if let Some(m) = &self.mesh {
+            alpha = alpha.min(m.max_step_fraction(x, dx, self.dhat));
         }
         alpha
     }
@@ -537,6 +871,9 @@ impl Energy for Contact {
                 }
             }
         }
+        if let Some(m) = &self.mesh {
+            m.make_feasible(x, self.dhat);
+        }
     }
 
     fn balances_load(&self) -> bool {
@@ -559,19 +896,30 @@ impl Energy for Contact {
                 }
             }
         }
+        if let Some(m) = &self.mesh {
+            needed = needed.max(m.largest_load(x, rest, self.dhat) / (IMPACT_FORCE * self.dhat));
+        }
         self.raise(needed);
     }
 
     /// A vertex closer than 1e-2 d̂ at an accepted iterate means the barrier is too weak for
     /// its load: `κ` doubles there, and Newton goes on with the stiffer barrier.
     fn stiffen(&self, x: &[f64]) -> bool {
-        let closest = self.distances(x).fold(f64::INFINITY, f64::min);
+        let closest = self
+            .distances(x)
+            .fold(f64::INFINITY, f64::min)
+            .min(self.closest_pair(x));
         let k = self.kappa.get();
         if closest > 0.0 && closest < STIFFEN_BELOW * self.dhat && k < self.kappa_max() {
             self.raise(2.0 * k);
             return true;
         }
         false
+    }
+
+    /// The triangle pairs' broad phase and CCD.
+    fn take_contact_time(&self) -> Duration {
+        self.mesh.as_ref().map_or(Duration::ZERO, |m| m.take_time())
     }
 
     fn begin_step(&mut self, step: &StepContext) {
@@ -586,7 +934,21 @@ impl Energy for Contact {
             *po = c.offset(step.t);
             *o = c.offset(step.t + step.h);
         }
-        let closest = self.distances(x).fold(f64::INFINITY, f64::min);
+        // Triangle pairs are measured, and their friction lagged, with the colliders where
+        // they were at tⁿ.
+        let motion: Vec<Vector3<f64>> = self
+            .offsets
+            .iter()
+            .zip(&self.previous_offsets)
+            .map(|(o, po)| o - po)
+            .collect();
+        if let Some(m) = &mut self.mesh {
+            m.place(&self.previous_offsets, &motion);
+        }
+        let closest = self
+            .distances(x)
+            .fold(f64::INFINITY, f64::min)
+            .min(self.closest_pair(x));
         if closest < 1e-3 * self.dhat {
             self.raise(2.0 * self.kappa.get());
         }
@@ -637,6 +999,11 @@ impl Energy for Contact {
                     });
                 }
             }
+        }
+        let kappa = self.kappa.get();
+        if let Some(m) = &mut self.mesh {
+            m.lag_friction(x, self.dhat, kappa);
+            m.place(&self.offsets, &motion);
         }
     }
 }

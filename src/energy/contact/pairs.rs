@@ -1,0 +1,315 @@
+//! Barrier energies of primitive pairs — point–triangle, edge–edge (mollified), and a cloth
+//! edge or triangle against a sphere — with exact gradients and Hessians.
+//!
+//! A pair at unsigned distance `d` (its features found by `distance`) carries the barrier
+//! `b(d)` of the collider contact, the same function and the same `κ`; an edge–edge pair
+//! carries `m(c) b(d)` with IPC's mollifier
+//!
+//! $$ m(c) = \begin{cases} -c^2/\epsilon_\times^2 + 2c/\epsilon_\times & c < \epsilon_\times \\
+//!    1 & c \ge \epsilon_\times \end{cases}, \qquad c = \lVert (a_1 - a_0)\times(b_1 - b_0) \rVert^2, $$
+//!
+//! `ε× = 1e-3 ‖ā₁ − ā₀‖² ‖b̄₁ − b̄₀‖²` from the rest lengths, which takes the energy of nearly
+//! parallel edges smoothly to zero so that it stays `C¹` where the line–line formula is
+//! singular. Derivatives come from [`Jet`] arithmetic on the distance formulas, so they are
+//! exact within a feature region.
+
+use super::distance::{
+    self, classify_edge_edge, classify_point_triangle, edge_cross_squared, PointTriangle,
+};
+use super::jet::{Jet, Real, Vec3};
+
+type P = [f64; 3];
+
+/// The IPC log barrier `b(d) = −κ (d − d̂)² ln(d/d̂)` and its first two derivatives in `d`
+/// (zero beyond `d̂`, infinite at and below zero).
+pub(crate) fn barrier(d: f64, dhat: f64, kappa: f64) -> (f64, f64, f64) {
+    if d >= dhat {
+        return (0.0, 0.0, 0.0);
+    }
+    if d <= 0.0 {
+        return (f64::INFINITY, 0.0, 0.0);
+    }
+    let (s, l) = (d - dhat, (d / dhat).ln());
+    let b = -kappa * s * s * l;
+    let db = -kappa * (2.0 * s * l + s * s / d);
+    let ddb = -kappa * (2.0 * l + 4.0 * s / d - s * s / (d * d));
+    (b, db, ddb)
+}
+
+/// IPC's edge–edge mollifier `m(c)` with its derivatives in `c`.
+fn mollifier(c: f64, eps: f64) -> (f64, f64, f64) {
+    if c >= eps {
+        return (1.0, 0.0, 0.0);
+    }
+    let r = c / eps;
+    (r * (2.0 - r), (2.0 - 2.0 * r) / eps, -2.0 / (eps * eps))
+}
+
+/// The kind of a pair and the data its energy needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Kind {
+    /// `[p, t₀, t₁, t₂]`
+    PointTriangle,
+    /// `[a₀, a₁, b₀, b₁]`, with `ε×`
+    EdgeEdge { eps: f64 },
+    /// `[a, b]` against a sphere
+    EdgeSphere { center: P, radius: f64 },
+    /// `[t₀, t₁, t₂]` against a sphere
+    FaceSphere { center: P, radius: f64 },
+}
+
+impl Kind {
+    /// How many vertices the pair moves.
+    pub fn vertices(self) -> usize {
+        match self {
+            Kind::PointTriangle | Kind::EdgeEdge { .. } => 4,
+            Kind::EdgeSphere { .. } => 2,
+            Kind::FaceSphere { .. } => 3,
+        }
+    }
+}
+
+/// The unsigned distance of the pair at `x` (its first [`Kind::vertices`] entries used).
+pub(crate) fn distance(kind: Kind, x: &[P; 4]) -> f64 {
+    match kind {
+        Kind::PointTriangle => distance::point_triangle_squared(x).sqrt(),
+        Kind::EdgeEdge { .. } => distance::edge_edge_squared(x).sqrt(),
+        Kind::EdgeSphere { center, radius } => {
+            distance::point_segment_squared(&center, &x[0], &x[1]).sqrt() - radius
+        }
+        Kind::FaceSphere { center, radius } => {
+            distance::point_triangle_squared(&[center, x[0], x[1], x[2]]).sqrt() - radius
+        }
+    }
+}
+
+/// The pair's energy at `x` (the value alone).
+pub(crate) fn energy(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> f64 {
+    let d = distance(kind, x);
+    let (b, _, _) = barrier(d, dhat, kappa);
+    match kind {
+        Kind::EdgeEdge { eps } if b > 0.0 && b.is_finite() => {
+            let v = x.map(Vec3);
+            b * mollifier(edge_cross_squared(&v), eps).0
+        }
+        _ => b,
+    }
+}
+
+/// The pair's energy with its gradient and Hessian in the twelve coordinates of `x` (the
+/// entries of unused vertices zero), or `None` beyond `d̂`.
+pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Option<Jet<12>> {
+    // Most candidates are out of range: the plain distance decides before any jet is formed.
+    let d = distance(kind, x);
+    if d.is_nan() || d >= dhat {
+        return None;
+    }
+    let d2: Jet<12> = match kind {
+        Kind::PointTriangle => {
+            let k = classify_point_triangle(&x[0], &x[1], &x[2], &x[3]);
+            distance::point_triangle(&jets(x), k)
+        }
+        Kind::EdgeEdge { .. } => {
+            let k = classify_edge_edge(&x[0], &x[1], &x[2], &x[3]);
+            distance::edge_edge(&jets(x), k)
+        }
+        Kind::EdgeSphere { center, .. } => {
+            let c = constant(center);
+            let v = jets(x);
+            // The closest point of the segment to the centre: an endpoint or the interior.
+            match distance::segment_parameter(&center, &x[0], &x[1]) {
+                t if t <= 0.0 => distance::point_point(&c, &v[0]),
+                t if t >= 1.0 => distance::point_point(&c, &v[1]),
+                _ => distance::point_line(&c, &v[0], &v[1]),
+            }
+        }
+        Kind::FaceSphere { center, .. } => {
+            let c = constant(center);
+            let v = jets(x);
+            match classify_point_triangle(&center, &x[0], &x[1], &x[2]) {
+                PointTriangle::Vertex(k) => distance::point_point(&c, &v[k - 1]),
+                PointTriangle::Edge(i, j) => distance::point_line(&c, &v[i - 1], &v[j - 1]),
+                PointTriangle::Face => distance::point_plane(&c, &v[0], &v[1], &v[2]),
+            }
+        }
+    };
+    let radius = match kind {
+        Kind::EdgeSphere { radius, .. } | Kind::FaceSphere { radius, .. } => radius,
+        _ => 0.0,
+    };
+    let root = d2.value().sqrt();
+    let d = d2.root() - Jet::constant(radius);
+    let (b, db, ddb) = barrier(d.v, dhat, kappa);
+    if b == 0.0 || !b.is_finite() || root == 0.0 {
+        return None;
+    }
+    let e = d.map(b, db, ddb);
+    Some(match kind {
+        Kind::EdgeEdge { eps } => {
+            let c = edge_cross_squared(&jets(x));
+            let (m, dm, ddm) = mollifier(c.v, eps);
+            e * c.map(m, dm, ddm)
+        }
+        _ => e,
+    })
+}
+
+/// The four points as jets in twelve variables.
+fn jets(x: &[P; 4]) -> [Vec3<Jet<12>>; 4] {
+    [0, 1, 2, 3].map(|k| Vec3::point(x, k))
+}
+
+fn constant(p: P) -> Vec3<Jet<12>> {
+    Vec3(p.map(Jet::constant))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
+
+    /// The pair's gradient against central differences of its energy, and its Hessian
+    /// against central differences of that gradient (step 1e-7 on gaps of ≥ 1e-3).
+    fn check(kind: Kind, x: &[P; 4], dhat: f64, tolerance: f64) {
+        let Some(j) = derivatives(kind, x, dhat, 1.0) else {
+            panic!("{kind:?}: no derivatives at {x:?}");
+        };
+        assert!((j.v - energy(kind, x, dhat, 1.0)).abs() <= 1e-12 * j.v.abs().max(1e-300));
+        let h = 1e-7;
+        let n = 3 * kind.vertices();
+        let shifted = |k: usize, s: f64| {
+            let mut y = *x;
+            y[k / 3][k % 3] += s;
+            y
+        };
+        let gscale = j.g.amax().max(1e-12);
+        let hscale = j.h.amax().max(1e-12);
+        for k in 0..n {
+            let fd = (energy(kind, &shifted(k, h), dhat, 1.0)
+                - energy(kind, &shifted(k, -h), dhat, 1.0))
+                / (2.0 * h);
+            assert!(
+                (fd - j.g[k]).abs() < tolerance * gscale,
+                "{kind:?} gradient {k}: {} vs {fd}",
+                j.g[k]
+            );
+            let (gp, gm) = (
+                derivatives(kind, &shifted(k, h), dhat, 1.0).map(|j| j.g),
+                derivatives(kind, &shifted(k, -h), dhat, 1.0).map(|j| j.g),
+            );
+            let (gp, gm) = (gp.unwrap(), gm.unwrap());
+            for r in 0..n {
+                let fd = (gp[r] - gm[r]) / (2.0 * h);
+                assert!(
+                    (fd - j.h[(r, k)]).abs() < tolerance * hscale,
+                    "{kind:?} Hessian ({r}, {k}): {} vs {fd}",
+                    j.h[(r, k)]
+                );
+            }
+        }
+        assert!((j.h - j.h.transpose()).amax() <= 1e-12 * hscale);
+    }
+
+    fn near(rng: &mut StdRng, around: P, spread: f64) -> P {
+        [0, 1, 2].map(|c| around[c] + rng.random_range(-spread..spread))
+    }
+
+    /// Random pairs within d̂ of each other: a point over a triangle (over its face, near an
+    /// edge, near a vertex) and two edges (crossing, nearly parallel within the mollifier's
+    /// range, and endpoint against edge).
+    #[test]
+    fn pair_derivatives_match_finite_differences() {
+        let mut rng = StdRng::seed_from_u64(3);
+        let dhat = 0.1;
+        let tri = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        for _ in 0..20 {
+            let t = tri.map(|p| near(&mut rng, p, 0.05));
+            let z = rng.random_range(0.01..0.08);
+            // over the face, near edge (1,2), near vertex 2
+            for p in [
+                [0.3, 0.3, z],
+                [0.5, -0.3 * z, z],
+                [1.0 + 0.4 * z, 0.4 * z, 0.6 * z],
+            ] {
+                let x = [p, t[0], t[1], t[2]];
+                if distance(Kind::PointTriangle, &x) < 0.9 * dhat {
+                    check(Kind::PointTriangle, &x, dhat, 1e-5);
+                }
+            }
+            // two crossing edges z apart, and two nearly parallel ones (c < ε×)
+            let a = [
+                near(&mut rng, [0.0, 0.5, 0.0], 0.05),
+                near(&mut rng, [1.0, 0.5, 0.0], 0.05),
+            ];
+            let b = [[0.5, 0.0, z], [0.5, 1.0, z + 0.01]];
+            let eps = 1e-3;
+            check(
+                Kind::EdgeEdge { eps },
+                &[a[0], a[1], b[0], b[1]],
+                dhat,
+                1e-5,
+            );
+            let tilt = rng.random_range(0.005..0.02);
+            let b = [[0.2, 0.5, z], [1.2, 0.5 + tilt, z]];
+            let x = [a[0], a[1], b[0], b[1]];
+            let c = edge_cross_squared(&x.map(Vec3));
+            if c < eps && distance(Kind::EdgeEdge { eps }, &x) < 0.9 * dhat {
+                check(Kind::EdgeEdge { eps }, &x, dhat, 1e-5);
+            }
+        }
+        // A segment and a triangle over a sphere of radius 1 at the origin.
+        let kind = Kind::EdgeSphere {
+            center: [0.0; 3],
+            radius: 1.0,
+        };
+        check(
+            kind,
+            &[[-0.2, 1.03, 0.1], [0.3, 1.02, -0.1], [0.0; 3], [0.0; 3]],
+            dhat,
+            1e-5,
+        );
+        let kind = Kind::FaceSphere {
+            center: [0.0; 3],
+            radius: 1.0,
+        };
+        let x = [
+            [-0.2, 1.04, -0.2],
+            [0.3, 1.03, -0.1],
+            [0.0, 1.05, 0.3],
+            [0.0; 3],
+        ];
+        check(kind, &x, dhat, 1e-5);
+    }
+
+    /// The mollified edge–edge energy goes to zero as the edges turn parallel, and is
+    /// continuous across `c = ε×`.
+    #[test]
+    fn the_mollifier_vanishes_for_parallel_edges() {
+        let eps = 1e-3;
+        let x = |tilt: f64| {
+            [
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.2, 0.0, 0.05],
+                [1.2, tilt, 0.05],
+            ]
+        };
+        let kind = Kind::EdgeEdge { eps };
+        assert!(energy(kind, &x(0.0), 0.1, 1.0).abs() < 1e-15);
+        let plain = energy(
+            Kind::PointTriangle,
+            &[[0.0, 0.0, 0.05], [0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            0.1,
+            1.0,
+        );
+        assert!(plain > 0.0);
+        // c = tilt² for unit-length edges: just below and above ε×.
+        let (below, above) = (eps.sqrt() * (1.0 - 1e-7), eps.sqrt() * (1.0 + 1e-7));
+        let (eb, ea) = (
+            energy(kind, &x(below), 0.1, 1.0),
+            energy(kind, &x(above), 0.1, 1.0),
+        );
+        assert!((eb - ea).abs() < 1e-6 * ea, "{eb} vs {ea}");
+    }
+}
