@@ -116,7 +116,7 @@ fn scenes_with_colliders_validate_their_fields() {
     };
     assert_eq!(
         err("[[colliders]]\nkind = \"cube\"\n"),
-        "colliders[0].kind: unknown collider `cube` (expected one of: plane, sphere)"
+        "colliders[0].kind: unknown collider `cube` (expected one of: plane, sphere, mesh)"
     );
     assert_eq!(
         err("[[colliders]]\nkind = \"plane\"\npoint = [0.0, 0.0, 0.0]\nnormal = [0.0, 0.0, 0.0]\n"),

@@ -265,7 +265,83 @@ fn random_contact(seed: u64, mu: f64) -> (Contact, Vec<f64>) {
     (c, x)
 }
 
+/// Self-contact of two 3×3-vertex patches (8 triangles each), the second `0.2–0.9 d̂` over
+/// the first (d̂ = 0.1 m): aligned for the first two seeds — every edge parallel to one below
+/// (the mollifier's range) and every vertex near a vertex or an edge — then shifted and tilted
+/// at random; with `mu > 0` friction lagged at the start and the top patch slid.
+fn random_self_contact(seed: u64, mu: f64) -> (Contact, Vec<f64>) {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let dhat = 0.1;
+    let aligned = seed % 10 < 2;
+    // Aligned: turned by 0.3–1° about z, so edges are nearly parallel (sin²θ ≈ 3e-5–3e-4,
+    // inside the mollifier's ε× = 1e-3) but the FD step stays small against the line–line
+    // distance's 1/sin θ scale; exactly parallel overlapping edges have no unique closest
+    // points, and a central difference across them measures nothing.
+    let turn: f64 = if aligned {
+        rng.random_range(0.005..0.017)
+    } else {
+        0.0
+    };
+    let (sx, sy, tilt) = if aligned {
+        (0.0, 0.0, 0.0)
+    } else {
+        (
+            rng.random_range(-0.25..0.25),
+            rng.random_range(-0.25..0.25),
+            rng.random_range(-0.02..0.02),
+        )
+    };
+    let gap = dhat * rng.random_range(0.3..0.6);
+    let mut start: Vec<f64> = (0..9)
+        .flat_map(|v| [0.5 * (v % 3) as f64, 0.5 * (v / 3) as f64, 0.0])
+        .collect();
+    for v in 0..9 {
+        let (u, w) = (0.5 * (v % 3) as f64 - 0.5, 0.5 * (v / 3) as f64 - 0.5);
+        let (x, y) = (
+            0.5 + u * turn.cos() - w * turn.sin() + sx,
+            0.5 + u * turn.sin() + w * turn.cos() + sy,
+        );
+        start.extend_from_slice(&[
+            x,
+            y,
+            gap + tilt * (x - 0.5) + 0.02 * dhat * rng.random_range(-1.0..1.0),
+        ]);
+    }
+    let mut tris = patch_triangles();
+    tris.extend(patch_triangles().iter().map(|t| t.map(|v| v + 9)));
+    let h = 0.01;
+    let mut c = Contact::new(vec![], (0..18).collect(), dhat, 50.0)
+        .with_stick_velocity(10.0)
+        .with_surface(&tris, &start, true, mu);
+    c.begin_step(&step_at(&start, &[0.0; 54], h));
+    let slip = if seed % 2 == 0 { 0.3 } else { 2.0 } * 10.0 * h;
+    let x = start
+        .iter()
+        .enumerate()
+        .map(|(k, &p)| {
+            let top = k >= 27;
+            let d = match k % 3 {
+                0 if top => slip,
+                2 if top => 0.05 * dhat * rng.random_range(-1.0..1.0),
+                _ => 0.01 * dhat * rng.random_range(-1.0..1.0),
+            };
+            p + d
+        })
+        .collect();
+    (c, x)
+}
+
 derivative_tests! {
+    self_contact_barrier_on_stacked_patches: |seed| {
+        let (c, x) = random_self_contact(800 + seed, 0.0);
+        assert!(c.energy(&x) > 0.0, "the patches are within d̂");
+        (Box::new(c) as Box<dyn Energy>, x)
+    };
+    self_friction_sticking_and_sliding: |seed| {
+        let (c, x) = random_self_contact(810 + seed, 0.4);
+        assert!(c.dissipation(&x) > 0.0 && c.dissipation(&x) < c.energy(&x));
+        (Box::new(c) as Box<dyn Energy>, x)
+    };
     quadratic_bending_on_random_bends: |seed| {
         let mut rng = StdRng::seed_from_u64(500 + seed);
         let rest: Vec<f64> = (0..9)
