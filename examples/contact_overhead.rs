@@ -1,6 +1,8 @@
 //! What self-contact costs when nothing is in contact: the benchmark cloth (N = 64, no
 //! colliders) for its first 20 steps with `self_contact` off and on, alternated in one process
-//! (three rounds each, the median kept), with the broad phase and CCD time (`contact_ms`).
+//! (five rounds; each round's on/off ratio pairs two runs made one after the other, so the
+//! machine's drift cancels, and the median ratio is reported), with the broad phase and CCD
+//! time (`contact_ms`).
 //!
 //!     cargo run --release --example contact_overhead [-- N STEPS]
 
@@ -30,7 +32,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut off = Vec::new();
     let mut on = Vec::new();
-    for round in 0..3 {
+    let mut ratios = Vec::new();
+    for round in 0..5 {
         let a = run(false)?;
         let b = run(true)?;
         println!(
@@ -44,14 +47,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
         off.push(a.0);
         on.push(b.0);
+        ratios.push(b.0 / a.0);
     }
-    off.sort_by(f64::total_cmp);
-    on.sort_by(f64::total_cmp);
+    for v in [&mut off, &mut on, &mut ratios] {
+        v.sort_by(f64::total_cmp);
+    }
     println!(
-        "N = {n}, {steps} steps: self-contact on / off = {:.3} (medians {:.1} / {:.1} ms per step)",
-        on[1] / off[1],
-        1e3 * on[1] / steps as f64,
-        1e3 * off[1] / steps as f64
+        "N = {n}, {steps} steps: self-contact on / off = {:.3} (median of 5 paired rounds, range {:.3}–{:.3}; medians {:.1} / {:.1} ms per step)",
+        ratios[2],
+        ratios[0],
+        ratios[4],
+        1e3 * on[2] / steps as f64,
+        1e3 * off[2] / steps as f64
     );
     Ok(())
 }

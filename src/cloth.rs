@@ -203,7 +203,12 @@ impl ClothSpec {
                 };
                 // ω ŷ × r = ω (r_z, 0, −r_x)
                 let (rx, rz) = (p[0] - center[0], p[2] - center[2]);
-                let v = [self.spin * rz, 0.0, -self.spin * rx];
+                // (No spin gives +0, not the −0 of −0·r_x: states print as before.)
+                let v = if self.spin == 0.0 {
+                    [0.0; 3]
+                } else {
+                    [self.spin * rz, 0.0, -self.spin * rx]
+                };
                 system.add_node(p, v, vertex_mass, pinned[index(i, j)])?;
             }
         }

@@ -314,3 +314,57 @@ fn a_cloth_starting_through_itself_is_refused_naming_the_edge_and_triangle() {
     scene.contact.self_contact = false;
     scene.validate().unwrap();
 }
+
+/// A closed mesh (an octahedron of half-diagonal 0.25 m) rising at 0.5 m/s into a sheet pinned
+/// at its corners: at every state the solver visits, no cloth edge crosses a face of the mesh
+/// where it is at the step's end, and the mesh does lift the sheet.
+#[test]
+fn a_moving_mesh_lifts_the_cloth_without_crossing_it() {
+    let dir = folder("moving");
+    let r = 0.25;
+    let obj = format!(
+        "v {r} 0 0\nv -{r} 0 0\nv 0 {r} 0\nv 0 -{r} 0\nv 0 0 {r}\nv 0 0 -{r}\n\
+         f 1 3 5\nf 3 2 5\nf 2 4 5\nf 4 1 5\nf 3 1 6\nf 2 3 6\nf 4 2 6\nf 1 4 6\n"
+    );
+    std::fs::write(dir.join("octa.obj"), obj).unwrap();
+    let text = "name = \"lift\"\ngravity = [0.0, -9.81, 0.0]\n[integrator]\n\
+        method = \"backward-euler\"\ndt = 0.01\nsteps = 60\n[solver]\ntolerance = 1e-4\n\
+        max_iterations = 200\n[cloth]\nresolution = 9\nsize = 1.0\nmass = 0.1\n\
+        youngs_modulus = 1e5\npoisson_ratio = 0.3\nthickness = 1e-3\nstructural_stiffness = 0.0\n\
+        shear_stiffness = 0.0\norientation = \"horizontal\"\norigin = [-0.5, 0.5, -0.5]\n\
+        pinned = \"corners\"\n[contact]\ndistance = 2e-3\nself_contact = true\n\
+        [[colliders]]\nkind = \"mesh\"\nfile = \"octa.obj\"\nvelocity = [0.0, 0.5, 0.0]\n";
+    let s = Scene::from_bytes_in(text.as_bytes(), &dir).unwrap();
+    let paths = recorded(&s, s.steps);
+    let Shape::Mesh(mesh) = &s.colliders[0].shape else {
+        panic!("a mesh collider")
+    };
+    let mut top = f64::NEG_INFINITY;
+    for (step, path) in paths.iter().enumerate() {
+        // The mesh where the step ends (the solve places it there).
+        let o = s.colliders[0].offset((step + 1) as f64 * s.dt);
+        let mut surf = Surfaces::new(&s.triangles);
+        let v = mesh
+            .vertices()
+            .iter()
+            .map(|p| [p[0] + o.x, p[1] + o.y, p[2] + o.z])
+            .collect();
+        surf.add_obstacle(v, mesh.triangles().to_vec());
+        for (k, x) in path.iter().enumerate().skip(1) {
+            let c = surf.crossings(x);
+            assert!(c.is_empty(), "step {} state {k}: {}", step + 1, c[0]);
+            assert!(surf.closest(x) > 0.0, "step {} state {k}", step + 1);
+        }
+        let x = path.last().unwrap();
+        top = top.max(
+            (0..x.len() / 3)
+                .map(|i| x[3 * i + 1])
+                .fold(f64::NEG_INFINITY, f64::max),
+        );
+    }
+    // The octahedron's top starts at 0.25 m and ends at 0.55 m, 5 cm above the sheet's plane.
+    assert!(
+        top > 0.52,
+        "the sheet was not lifted: highest vertex {top} m"
+    );
+}

@@ -146,7 +146,7 @@ impl Candidates {
 }
 
 /// One broad-phase query: the item, scratch for the grid's hits, the pairs found, the marks.
-type Each<'a> = dyn Fn(u32, &mut Vec<u32>, &mut Vec<PairId>, &mut Marks) + 'a;
+type Each<'a> = dyn Fn(u32, &mut Vec<u32>, &mut Vec<(PairId, f64)>, &mut Marks) + 'a;
 
 /// A neighbour list with a skin (Verlet's): every pair that could come within `d̂ + skin` of
 /// each other on the segment that built it, referred to its end, `reference`. A pair's distance changes by at most `2δ` while every node stays within `δ` of
@@ -167,12 +167,14 @@ struct Neighbours {
 }
 
 /// A node's skin as a fraction of its reach on the segment that built the list: Newton's
-/// directions after the first are short, and a bigger skin lists more pairs for every sweep
-/// (bench cloth N = 64, 20 steps, self-contact on/off, d̂ floor: 1.58 at 0.25, 1.75 at 0.5,
-/// 1.90 at 1; with a floor of 2 d̂ rather than 1/4, 1.3–1.45).
+/// directions after the first are short, and a bigger skin lists more pairs for every sweep.
+/// Measured with `contact_overhead` (bench cloth N = 64, 20 steps, on/off, 2026-12-15): 1.58 at
+/// 0.25, 1.75 at 0.5, 1.90 at 1 (floor d̂/4, threaded broad phase).
 const SKIN_GROWTH: f64 = 0.25;
-/// The least skin, in `d̂`: room for a state that has not moved yet.
-const SKIN_FLOOR: f64 = 2.0;
+/// The least skin, in `d̂`: room for the first Newton direction after a sweep of the
+/// predictor, so that one list serves the whole step (same measure, serial, paired rounds:
+/// 1.19 at 2 d̂, 1.17 at 5 d̂; broad phase and CCD 45 → 40 ms per step).
+const SKIN_FLOOR: f64 = 5.0;
 
 /// Every node's box over the segment `x + s·dx`, `s ∈ [0, 1]`.
 fn swept_boxes(x: &[f64], dx: &[f64]) -> Vec<Aabb> {
@@ -471,8 +473,8 @@ impl MeshContact {
         skin: &[f64],
         pad: f64,
         swept_obstacles: bool,
-        keep: &dyn Fn(&PairId) -> bool,
-    ) -> Vec<PairId> {
+        keep: &dyn Fn(&PairId) -> Option<f64>,
+    ) -> Vec<(PairId, f64)> {
         let t = Instant::now();
         let vbox = |v: u32| -> Aabb {
             let v = v as usize;
@@ -545,8 +547,11 @@ impl MeshContact {
                         a: 0,
                         b: 0,
                     };
-                    if !t.contains(&v) && keep(&id) {
-                        found.push(id);
+                    if t.contains(&v) {
+                        continue;
+                    }
+                    if let Some(d) = keep(&id) {
+                        found.push((id, d));
                     }
                 }
             }));
@@ -570,8 +575,8 @@ impl MeshContact {
                             a: 0,
                             b: 0,
                         };
-                        if keep(&id) {
-                            found.push(id);
+                        if let Some(d) = keep(&id) {
+                            found.push((id, d));
                         }
                     }
                 },
@@ -603,8 +608,8 @@ impl MeshContact {
                         a: e,
                         b: f,
                     };
-                    if keep(&id) {
-                        found.push(id);
+                    if let Some(d) = keep(&id) {
+                        found.push((id, d));
                     }
                 }
             }));
@@ -629,8 +634,11 @@ impl MeshContact {
                     a: k as u32,
                     b: 0,
                 };
-                if prim(e).padded(pad).overlaps(&sphere) && keep(&id) {
-                    pairs.push(id);
+                if !prim(e).padded(pad).overlaps(&sphere) {
+                    continue;
+                }
+                if let Some(d) = keep(&id) {
+                    pairs.push((id, d));
                 }
             }
             for tri in &self.cloth.triangles {
@@ -640,8 +648,11 @@ impl MeshContact {
                     a: k as u32,
                     b: 0,
                 };
-                if prim(tri).padded(pad).overlaps(&sphere) && keep(&id) {
-                    pairs.push(id);
+                if !prim(tri).padded(pad).overlaps(&sphere) {
+                    continue;
+                }
+                if let Some(d) = keep(&id) {
+                    pairs.push((id, d));
                 }
             }
         }
@@ -731,7 +742,8 @@ impl MeshContact {
                 return kept;
             }
         }
-        let skin: Vec<f64> = reach(&displacement(x, x, dx))
+        let reaches = reach(&displacement(x, x, dx));
+        let skin: Vec<f64> = reaches
             .iter()
             .map(|r| (SKIN_GROWTH * r).max(SKIN_FLOOR * dhat))
             .collect();
@@ -750,20 +762,24 @@ impl MeshContact {
             };
             side_skin(id, 0..split) + side_skin(id, split..verts)
         };
-        let list = self.broad_phase(&swept_boxes(x, dx), &skin, dhat, false, &|id| {
+        // Each listed pair's lower bound on this segment comes back with it (exact: a pair
+        // whose bounding spheres stay farther than its limit is not listed).
+        let found = self.broad_phase(&swept_boxes(x, dx), &skin, dhat, false, &|id| {
             let limit = dhat + pair_skin(id);
-            within(lowest(id, limit), limit)
+            let d = lowest(id, limit);
+            within(d, limit).then_some(d)
         });
         let t = Instant::now();
+        let kept: Vec<PairId> = found
+            .iter()
+            .filter(|(_, d)| within(*d, dhat))
+            .map(|(id, _)| *id)
+            .collect();
+        let list: Vec<PairId> = found.into_iter().map(|(id, _)| id).collect();
         let end: Vec<f64> = x.iter().zip(dx).map(|(x, d)| x + d).collect();
         let distances = list
             .iter()
             .map(|id| pairs::distance(self.kind(id), &self.points(&end, id)))
-            .collect();
-        let kept: Vec<PairId> = list
-            .iter()
-            .filter(|id| within(lowest(id, dhat), dhat))
-            .copied()
             .collect();
         self.add_time(t.elapsed());
         *n = Neighbours {
@@ -894,8 +910,14 @@ impl MeshContact {
         };
         let pairs = if obstacles_too {
             // Round-off margin: the distance is computed, the bound exact.
-            let keep = |id: &PairId| lowest(id, dhat) < dhat * (1.0 + 1e-9);
+            let keep = |id: &PairId| {
+                let d = lowest(id, dhat);
+                (d < dhat * (1.0 + 1e-9)).then_some(d)
+            };
             self.broad_phase(&swept_boxes(x, dx), &[], dhat, true, &keep)
+                .into_iter()
+                .map(|(id, _)| id)
+                .collect()
         } else {
             self.near_pairs(x, dx, dhat, &lowest)
         };
