@@ -16,11 +16,7 @@ mod geometry;
 #[path = "support/recorder.rs"]
 mod recorder;
 
-use geometry::Surfaces;
-use optistep::energy::Shape;
 use optistep::scene::{Scene, BUILTIN};
-use optistep::Simulation;
-use recorder::Recorder;
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -51,28 +47,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let (Some(r), Some(_)) = (resolution, &scene.cloth) {
             scene.set_resolution(r)?;
         }
-        let mut surfaces = Surfaces::new(&scene.triangles);
-        for c in &scene.colliders {
-            if let Shape::Mesh(m) = &c.shape {
-                let o = c.offset(0.0);
-                let v = m
-                    .vertices()
-                    .iter()
-                    .map(|p| [p[0] + o.x, p[1] + o.y, p[2] + o.z])
-                    .collect();
-                surfaces.add_obstacle(v, m.triangles().to_vec());
-            }
-        }
-        let mut energy = scene.energy()?;
-        let (rec, paths) = Recorder::new();
-        energy.push(rec);
-        let mut sim = Simulation::new(
-            scene.system.clone(),
-            energy,
-            scene.method,
-            scene.dt,
-            scene.solver.clone(),
-        )?;
+        let surfaces = recorder::surfaces(&scene, 0.0);
+        let (mut sim, paths) = recorder::recorded_simulation(&scene)?;
         let (mut its, mut wall, mut contact) = (0usize, 0.0f64, 0.0f64);
         let (mut gap, mut self_gap, mut states) = (f64::INFINITY, f64::INFINITY, 0usize);
         let mut problems = Vec::new();

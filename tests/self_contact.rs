@@ -12,8 +12,7 @@ mod recorder;
 use geometry::Surfaces;
 use optistep::energy::Shape;
 use optistep::scene::Scene;
-use optistep::Simulation;
-use recorder::{Path, Recorder};
+use recorder::Path;
 
 /// The built-in scene `name` at `resolution`.
 fn scene(name: &str, resolution: usize) -> Scene {
@@ -24,17 +23,7 @@ fn scene(name: &str, resolution: usize) -> Scene {
 
 /// Runs `steps` steps of `scene`, recording the states of each.
 fn recorded(scene: &Scene, steps: usize) -> Vec<Path> {
-    let mut energy = scene.energy().unwrap();
-    let (rec, paths) = Recorder::new();
-    energy.push(rec);
-    let mut sim = Simulation::new(
-        scene.system.clone(),
-        energy,
-        scene.method,
-        scene.dt,
-        scene.solver.clone(),
-    )
-    .unwrap();
+    let (mut sim, paths) = recorder::recorded_simulation(scene).unwrap();
     for step in 1..=steps {
         sim.step()
             .unwrap_or_else(|e| panic!("{}: step {step}: {e}", scene.name));
@@ -44,21 +33,9 @@ fn recorded(scene: &Scene, steps: usize) -> Vec<Path> {
     paths
 }
 
-/// The cloth's surface and the scene's (static) mesh colliders, for the independent checks.
+/// The cloth's surface and the scene's (static) mesh colliders.
 fn surfaces(scene: &Scene) -> Surfaces {
-    let mut s = Surfaces::new(&scene.triangles);
-    for c in &scene.colliders {
-        if let Shape::Mesh(m) = &c.shape {
-            let o = c.offset(0.0);
-            let v = m
-                .vertices()
-                .iter()
-                .map(|p| [p[0] + o.x, p[1] + o.y, p[2] + o.z])
-                .collect();
-            s.add_obstacle(v, m.triangles().to_vec());
-        }
-    }
-    s
+    recorder::surfaces(scene, 0.0)
 }
 
 /// Checks every recorded state and segment; returns the smallest distance between any two
@@ -336,20 +313,10 @@ fn a_moving_mesh_lifts_the_cloth_without_crossing_it() {
         [[colliders]]\nkind = \"mesh\"\nfile = \"octa.obj\"\nvelocity = [0.0, 0.5, 0.0]\n";
     let s = Scene::from_bytes_in(text.as_bytes(), &dir).unwrap();
     let paths = recorded(&s, s.steps);
-    let Shape::Mesh(mesh) = &s.colliders[0].shape else {
-        panic!("a mesh collider")
-    };
     let mut top = f64::NEG_INFINITY;
     for (step, path) in paths.iter().enumerate() {
         // The mesh where the step ends (the solve places it there).
-        let o = s.colliders[0].offset((step + 1) as f64 * s.dt);
-        let mut surf = Surfaces::new(&s.triangles);
-        let v = mesh
-            .vertices()
-            .iter()
-            .map(|p| [p[0] + o.x, p[1] + o.y, p[2] + o.z])
-            .collect();
-        surf.add_obstacle(v, mesh.triangles().to_vec());
+        let surf = recorder::surfaces(&s, (step + 1) as f64 * s.dt);
         for (k, x) in path.iter().enumerate().skip(1) {
             let c = surf.crossings(x);
             assert!(c.is_empty(), "step {} state {k}: {}", step + 1, c[0]);

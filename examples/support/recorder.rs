@@ -3,21 +3,25 @@
 //! be checked on the very segments the line search moved along, from outside the solver.
 #![allow(dead_code)]
 
-use optistep::energy::{Energy, HessianMode, HessianTriplets, StepContext};
+use optistep::energy::{Energy, HessianMode, HessianTriplets, Shape, StepContext};
+use optistep::scene::Scene;
+use optistep::Simulation;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// The states of one step, in the order visited.
 pub type Path = Vec<Vec<f64>>;
+/// Every step's states so far, shared with the recorder inside a simulation.
+pub type Steps = Arc<Mutex<Vec<Path>>>;
 
 #[derive(Default)]
 pub struct Recorder {
-    pub steps: Arc<Mutex<Vec<Path>>>,
+    pub steps: Steps,
     fresh: AtomicBool,
 }
 
 impl Recorder {
-    pub fn new() -> (Self, Arc<Mutex<Vec<Path>>>) {
+    pub fn new() -> (Self, Steps) {
         let r = Self::default();
         let steps = r.steps.clone();
         (r, steps)
@@ -54,4 +58,39 @@ impl Energy for Recorder {
         self.push(x);
         false
     }
+}
+
+/// A simulation of `scene` with a recorder among its terms, and the recorder's steps.
+pub fn recorded_simulation(
+    scene: &Scene,
+) -> Result<(Simulation, Steps), Box<dyn std::error::Error>> {
+    let mut energy = scene.energy()?;
+    let (rec, steps) = Recorder::new();
+    energy.push(rec);
+    let sim = Simulation::new(
+        scene.system.clone(),
+        energy,
+        scene.method,
+        scene.dt,
+        scene.solver.clone(),
+    )?;
+    Ok((sim, steps))
+}
+
+/// The scene's cloth surface and its mesh colliders where they are at time `t`, for the
+/// independent checks.
+pub fn surfaces(scene: &Scene, t: f64) -> super::geometry::Surfaces {
+    let mut s = super::geometry::Surfaces::new(&scene.triangles);
+    for c in &scene.colliders {
+        if let Shape::Mesh(m) = &c.shape {
+            let o = c.offset(t);
+            let v = m
+                .vertices()
+                .iter()
+                .map(|p| [p[0] + o.x, p[1] + o.y, p[2] + o.z])
+                .collect();
+            s.add_obstacle(v, m.triangles().to_vec());
+        }
+    }
+    s
 }

@@ -93,6 +93,21 @@ pub(crate) fn classify_point_triangle(p: &P, t0: &P, t1: &P, t2: &P) -> PointTri
 /// closest parameters `s`, `t`, clamped to `[0, 1]`). Nearly parallel segments (the line–line
 /// formula's denominator below `1e-10` of its scale) are classified by their endpoints.
 pub(crate) fn classify_edge_edge(a0: &P, a1: &P, b0: &P, b1: &P) -> EdgeEdge {
+    let (s, t, parallel) = segment_parameters(a0, a1, b0, b1);
+    let end = |u: f64| u <= 0.0 || u >= 1.0;
+    let (ia, ib) = (if s >= 1.0 { 1 } else { 0 }, if t >= 1.0 { 3 } else { 2 });
+    match (end(s), end(t)) {
+        (false, false) if !parallel => EdgeEdge::Lines,
+        (false, false) => EdgeEdge::PointEdge(ib, 0, 1),
+        (true, false) => EdgeEdge::PointEdge(ia, 2, 3),
+        (false, true) => EdgeEdge::PointEdge(ib, 0, 1),
+        (true, true) => EdgeEdge::Points(ia, ib),
+    }
+}
+
+/// The parameters `(s, t)` of the closest points `a₀ + s (a₁ − a₀)`, `b₀ + t (b₁ − b₀)` of
+/// two segments (Ericson 5.1.9), and whether they are parallel (then `s` starts at 0).
+pub(crate) fn segment_parameters(a0: &P, a1: &P, b0: &P, b1: &P) -> (f64, f64, bool) {
     let (d1, d2, r) = (sub(a1, a0), sub(b1, b0), sub(a0, b0));
     let (a, e, f) = (dot(&d1, &d1), dot(&d2, &d2), dot(&d2, &r));
     let (b, c) = (dot(&d1, &d2), dot(&d1, &r));
@@ -111,15 +126,7 @@ pub(crate) fn classify_edge_edge(a0: &P, a1: &P, b0: &P, b1: &P) -> EdgeEdge {
         t = 1.0;
         s = ((b - c) / a).clamp(0.0, 1.0);
     }
-    let end = |u: f64| u <= 0.0 || u >= 1.0;
-    let (ia, ib) = (if s >= 1.0 { 1 } else { 0 }, if t >= 1.0 { 3 } else { 2 });
-    match (end(s), end(t)) {
-        (false, false) if !parallel => EdgeEdge::Lines,
-        (false, false) => EdgeEdge::PointEdge(ib, 0, 1),
-        (true, false) => EdgeEdge::PointEdge(ia, 2, 3),
-        (false, true) => EdgeEdge::PointEdge(ib, 0, 1),
-        (true, true) => EdgeEdge::Points(ia, ib),
-    }
+    (s, t, parallel)
 }
 
 /// `‖p − q‖²`.

@@ -1120,7 +1120,7 @@ impl MeshContact {
                 [1.0, -b[0], -b[1], -b[2]]
             }
             EE => {
-                let (s, t) = segment_parameters(&x[0], &x[1], &x[2], &x[3]);
+                let (s, t, _) = super::distance::segment_parameters(&x[0], &x[1], &x[2], &x[3]);
                 [1.0 - s, s, -(1.0 - t), -t]
             }
             EDGE_SPHERE => {
@@ -1413,30 +1413,4 @@ fn barycentric(p: &P, a: &P, b: &P, c: &P) -> [f64; 3] {
             [1.0 - v - w, v, w]
         }
     }
-}
-
-/// The parameters `(s, t)` of the closest points of segments `(a₀, a₁)`, `(b₀, b₁)`.
-fn segment_parameters(a0: &P, a1: &P, b0: &P, b1: &P) -> (f64, f64) {
-    let (d1, d2) = (
-        Vector3::from(*a1) - Vector3::from(*a0),
-        Vector3::from(*b1) - Vector3::from(*b0),
-    );
-    let r = Vector3::from(*a0) - Vector3::from(*b0);
-    let (a, e, f) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
-    let (b, c) = (d1.dot(&d2), d1.dot(&r));
-    let denom = a * e - b * b;
-    let mut s = if denom > 1e-10 * a * e {
-        ((b * f - c * e) / denom).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let mut t = (b * s + f) / e;
-    if t < 0.0 {
-        t = 0.0;
-        s = (-c / a).clamp(0.0, 1.0);
-    } else if t > 1.0 {
-        t = 1.0;
-        s = ((b - c) / a).clamp(0.0, 1.0);
-    }
-    (s, t)
 }
