@@ -2,6 +2,7 @@
 //! command line's overrides go through the same code.
 
 use super::error::{field, in_table, SceneError};
+use super::schema::{IntegratorKeys, SolverKeys};
 use super::Scene;
 use crate::energy::{Collider, Crossing, Shape, SurfaceCheck};
 use crate::integrator::check_time_step;
@@ -31,6 +32,30 @@ impl Scene {
         }
         check_outside(&self.system, &self.colliders, self.cloth.is_some())?;
         self.check_surface()
+    }
+
+    /// Sets overrides of `[integrator]` and `[solver]` keys and the cloth's resolution, and
+    /// validates the scene again by the same checks as its file. `names` pairs each given key
+    /// (`integrator.dt`) with the name its caller knows it by (`--dt`, `dt=`): an error about
+    /// an overridden key names that instead.
+    pub fn apply_overrides(
+        &mut self,
+        integrator: &IntegratorKeys,
+        solver: &SolverKeys,
+        resolution: Option<usize>,
+        names: &[(&str, &str)],
+    ) -> Result<(), SceneError> {
+        let rename = |e: SceneError| names.iter().fold(e, |e, (key, name)| e.renamed(key, name));
+        integrator
+            .apply(&mut self.method, &mut self.dt, &mut self.steps)
+            .map_err(rename)?;
+        solver.apply(&mut self.solver).map_err(rename)?;
+        self.validate().map_err(rename)?;
+        if let Some(r) = resolution {
+            self.set_resolution(r).map_err(rename)?;
+            self.validate()?;
+        }
+        Ok(())
     }
 
     /// With triangle contact, the cloth must start with no edge through a triangle — its own

@@ -219,18 +219,11 @@ pub fn load_scene(spec: &str, overrides: &Overrides) -> Result<Scene> {
 /// Sets the overrides on the scene and validates it again, by the same checks as the scene
 /// file; an error about an overridden key names its flag.
 fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
-    let given = o.given();
-    let rename = |e: scene::SceneError| given.iter().fold(e, |e, (flag, key)| e.renamed(key, flag));
-    set(scene, o).map_err(rename)?;
-    scene.validate().map_err(rename)?;
-    if let Some(r) = o.resolution {
-        scene.set_resolution(r)?;
-        scene.validate()?;
-    }
-    Ok(())
-}
-
-fn set(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
+    let names: Vec<(&str, &str)> = o
+        .given()
+        .into_iter()
+        .map(|(flag, key)| (key, flag))
+        .collect();
     let integrator = scene::IntegratorKeys {
         method: o.method.clone(),
         dt: o.dt,
@@ -239,7 +232,6 @@ fn set(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         theta: o.theta,
         gamma: o.gamma,
     };
-    integrator.apply(&mut scene.method, &mut scene.dt, &mut scene.steps)?;
     let solver = scene::SolverKeys {
         line_search: o.line_search.clone(),
         tolerance: o.tolerance,
@@ -257,7 +249,7 @@ fn set(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         preconditioner: o.preconditioner.clone(),
         ordering: o.ordering.clone(),
     };
-    solver.apply(&mut scene.solver)
+    scene.apply_overrides(&integrator, &solver, o.resolution, &names)
 }
 
 /// Creates `dir` if needed.

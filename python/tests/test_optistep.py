@@ -1,0 +1,104 @@
+"""The Python package drives the same engine as the command line: same states, same errors."""
+
+import csv
+import os
+import subprocess
+import tempfile
+
+import numpy as np
+import pytest
+
+import optistep
+
+
+def cli():
+    """The command-line binary built by `cargo test --release` (CI sets OPTISTEP_BIN)."""
+    path = os.environ.get("OPTISTEP_BIN") or os.path.join(
+        os.path.dirname(__file__), "..", "..", "target", "release", "optistep"
+    )
+    if not os.path.exists(path):
+        pytest.skip("no optistep binary (run `cargo build --release` first)")
+    return path
+
+
+def test_a_builtin_scene_steps_to_the_cli_states_exactly():
+    steps = 12
+    scene = optistep.Scene.load("cloth", resolution=8, steps=steps)
+    sim = scene.simulation()
+    sim.run(steps)
+    with tempfile.TemporaryDirectory() as d:
+        out = os.path.join(d, "states.csv")
+        subprocess.run(
+            [cli(), "run", "cloth", "--resolution", "8", "--steps", str(steps), "--states", out],
+            check=True,
+            capture_output=True,
+        )
+        with open(out) as f:
+            rows = [r for r in csv.DictReader(f) if int(r["step"]) == steps]
+    x = np.array([[float(r[c]) for c in "xyz"] for r in rows])
+    v = np.array([[float(r["v" + c]) for c in "xyz"] for r in rows])
+    # The CSV prints each f64 so that it reads back exactly: equal, not close.
+    assert np.array_equal(sim.positions, x)
+    assert np.array_equal(sim.velocities, v)
+    assert sim.time == pytest.approx(steps * scene.dt, rel=1e-15)
+
+
+def test_step_statistics_have_every_field():
+    sim = optistep.Scene.load("cloth-ground", resolution=6).simulation()
+    stats = sim.step()
+    assert stats["step"] == 1 and stats["status"] == "converged"
+    assert stats["newton_iterations"] >= 1
+    stages = sum(stats[k] for k in ("assembly_ms", "factorization_ms", "solve_ms", "line_search_ms"))
+    assert stages <= stats["total_ms"] * (1 + 1e-9)
+    assert sim.positions.shape == (36, 3) and sim.velocities.shape == (36, 3)
+
+
+def test_bad_input_raises_value_error_naming_the_keyword():
+    with pytest.raises(ValueError, match=r"^dt: must be finite and > 0 s, got -1$"):
+        optistep.Scene.load("cloth", dt=-1.0)
+    with pytest.raises(ValueError, match=r"^line_search: unknown line search"):
+        optistep.Scene.load("cloth", line_search="sideways")
+    with pytest.raises(ValueError, match=r"^max_iterations: must be an integer"):
+        optistep.Scene.load("cloth", max_iterations=2.5)
+    with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
+        optistep.Scene.load("cloth", dtt=0.01)
+    with pytest.raises(ValueError, match=r"neither a file nor a built-in scene"):
+        optistep.Scene.load("no-such-scene")
+    with pytest.raises(ValueError, match=r"integrator"):
+        optistep.Scene.from_toml("name = 'x'\n[integrator]\nmethod = 'sideways'\n")
+
+
+def test_an_exception_in_a_callback_reaches_the_caller_with_the_state_intact():
+    sim = optistep.Scene.load("cloth", resolution=6).simulation()
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def callback(stats):
+        seen.append(stats["step"])
+        # The simulation can be read from inside the callback.
+        assert sim.positions.shape == (36, 3)
+        if stats["step"] == 3:
+            raise Stop("enough")
+
+    with pytest.raises(Stop, match="enough"):
+        sim.run(10, callback=callback)
+    assert seen == [1, 2, 3] and sim.steps_taken == 3
+    sim.step()
+    assert sim.steps_taken == 4
+
+
+def test_run_calls_back_every_n_steps():
+    sim = optistep.Scene.load("chain").simulation()
+    seen = []
+    sim.run(9, every=3, callback=lambda s: seen.append(s["step"]))
+    assert seen == [3, 6, 9]
+    with pytest.raises(ValueError, match=r"^every: must be > 0"):
+        sim.run(1, every=0)
+
+
+def test_scenes_lists_the_builtins():
+    names = [n for n, _ in optistep.scenes()]
+    assert "cloth" in names and "drape" in names
