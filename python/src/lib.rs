@@ -3,10 +3,15 @@
 //! from Python with states as NumPy arrays. There is no second engine: every call lands in the
 //! `optistep` crate.
 
+use engine::energy::{MembraneMaterial, Spring};
+use engine::scene::{Bending, BendingModel};
 use engine::scene::{IntegratorKeys, Scene, SolverKeys};
 use engine::solver::StepStats;
 use engine::Simulation;
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use engine::System;
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -100,6 +105,122 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
         .map_err(value_error)
 }
 
+/// `obj` as a C-contiguous NumPy array of `dtype` (lists and arrays alike), or a `ValueError`
+/// naming the argument.
+fn as_array<'py>(obj: &Bound<'py, PyAny>, name: &str, dtype: &str) -> PyResult<Bound<'py, PyAny>> {
+    let np = obj.py().import("numpy")?;
+    let kw = PyDict::new(obj.py());
+    kw.set_item("dtype", dtype)?;
+    np.call_method("ascontiguousarray", (obj,), Some(&kw))
+        .map_err(|e| value_error(format!("{name}: must be an array of {dtype}: {e}")))
+}
+
+/// Rows of `cols` numbers from an `(n, cols)` array.
+fn rows_f64(obj: &Bound<'_, PyAny>, name: &str, cols: usize) -> PyResult<Vec<f64>> {
+    let a = as_array(obj, name, "float64")?;
+    let a: PyReadonlyArray2<f64> = a.extract().map_err(|_| {
+        value_error(format!(
+            "{name}: must be an (n, {cols}) array, got {}",
+            shape(obj)
+        ))
+    })?;
+    if a.shape()[1] != cols {
+        return Err(value_error(format!(
+            "{name}: must be an (n, {cols}) array, got {}",
+            shape(obj)
+        )));
+    }
+    let v = a.as_slice()?.to_vec();
+    if let Some(k) = v.iter().position(|c| !c.is_finite()) {
+        return Err(value_error(format!(
+            "{name}[{}]: must be finite, got {}",
+            k / cols,
+            v[k]
+        )));
+    }
+    Ok(v)
+}
+
+/// Rows of `cols` node indices from an `(m, cols)` integer array, each below `count`.
+fn rows_index(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    cols: usize,
+    count: usize,
+) -> PyResult<Vec<usize>> {
+    let a = as_array(obj, name, "int64")?;
+    let a: PyReadonlyArray2<i64> = a.extract().map_err(|_| {
+        value_error(format!(
+            "{name}: must be an (m, {cols}) array of node indices, got {}",
+            shape(obj)
+        ))
+    })?;
+    if a.shape()[1] != cols {
+        return Err(value_error(format!(
+            "{name}: must be an (m, {cols}) array of node indices, got {}",
+            shape(obj)
+        )));
+    }
+    a.as_slice()?
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| {
+            if i < 0 || i as usize >= count {
+                Err(value_error(format!(
+                    "{name}[{}]: node {i} does not exist (there are {count})",
+                    k / cols
+                )))
+            } else {
+                Ok(i as usize)
+            }
+        })
+        .collect()
+}
+
+/// One number per row: a scalar broadcast to `m`, or an `(m,)` array.
+fn per_row(
+    obj: Option<&Bound<'_, PyAny>>,
+    name: &str,
+    m: usize,
+    default: Option<&[f64]>,
+) -> PyResult<Vec<f64>> {
+    let Some(obj) = obj else {
+        return default
+            .map(|d| d.to_vec())
+            .ok_or_else(|| value_error(format!("{name}: required with springs")));
+    };
+    if let Ok(x) = obj.extract::<f64>() {
+        return Ok(vec![x; m]);
+    }
+    let a = as_array(obj, name, "float64")?;
+    let a: PyReadonlyArray1<f64> = a.extract().map_err(|_| {
+        value_error(format!(
+            "{name}: must be a number or an ({m},) array, got {}",
+            shape(obj)
+        ))
+    })?;
+    let v = a.as_slice()?.to_vec();
+    if v.len() != m {
+        return Err(value_error(format!(
+            "{name}: must be a number or an ({m},) array, got {}",
+            shape(obj)
+        )));
+    }
+    Ok(v)
+}
+
+fn shape(obj: &Bound<'_, PyAny>) -> String {
+    obj.getattr("shape")
+        .and_then(|s| s.repr())
+        .map(|r| format!("shape {r}"))
+        .unwrap_or_else(|_| {
+            obj.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        })
+}
+
 /// A scene: nodes, energy terms, colliders, integrator and solver settings.
 #[pyclass(name = "Scene", module = "optistep")]
 #[derive(Clone)]
@@ -139,6 +260,278 @@ impl PyScene {
         let mut scene = Scene::parse(text).map_err(value_error)?;
         apply(&mut scene, overrides)?;
         Ok(Self { scene })
+    }
+
+    /// A scene from arrays — a mesh from trimesh, meshio or a notebook: `positions` `(n, 3)`
+    /// m, `masses` `(n,)` kg, `fixed` `(n,)` bool, `velocities` `(n, 3)` m/s; `springs`
+    /// `(m, 2)` node indices with `stiffness` (N/m) and `rest_length` (m; default: their length
+    /// at `positions`), each a number or an `(m,)` array; `triangles` `(t, 3)` with the
+    /// `[cloth]` material keys — `youngs_modulus`, `poisson_ratio`, `thickness` for a StVK
+    /// membrane, `bending_model` (`"dihedral"` or `"quadratic"`) and `bending_stiffness` —
+    /// rest shape `positions`. Backward Euler, `dt = 1/60` s and 60 steps unless overridden.
+    #[staticmethod]
+    #[pyo3(signature = (positions, masses, *, fixed = None, velocities = None, springs = None,
+        stiffness = None, rest_length = None, triangles = None, youngs_modulus = None,
+        poisson_ratio = 0.3, thickness = 1e-3, bending_model = None, bending_stiffness = None,
+        gravity = [0.0, -9.81, 0.0], name = "arrays".to_string(), **overrides))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_arrays(
+        positions: &Bound<'_, PyAny>,
+        masses: &Bound<'_, PyAny>,
+        fixed: Option<&Bound<'_, PyAny>>,
+        velocities: Option<&Bound<'_, PyAny>>,
+        springs: Option<&Bound<'_, PyAny>>,
+        stiffness: Option<&Bound<'_, PyAny>>,
+        rest_length: Option<&Bound<'_, PyAny>>,
+        triangles: Option<&Bound<'_, PyAny>>,
+        youngs_modulus: Option<f64>,
+        poisson_ratio: f64,
+        thickness: f64,
+        bending_model: Option<String>,
+        bending_stiffness: Option<f64>,
+        gravity: [f64; 3],
+        name: String,
+        overrides: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let x = rows_f64(positions, "positions", 3)?;
+        let n = x.len() / 3;
+        let m = per_row(Some(masses), "masses", n, None)?;
+        let fixed: Vec<bool> = match fixed {
+            None => vec![false; n],
+            Some(f) => {
+                let a = as_array(f, "fixed", "bool")?;
+                let a: PyReadonlyArray1<bool> = a.extract().map_err(|_| {
+                    value_error(format!(
+                        "fixed: must be an ({n},) bool array, got {}",
+                        shape(f)
+                    ))
+                })?;
+                let v = a.as_slice()?.to_vec();
+                if v.len() != n {
+                    return Err(value_error(format!(
+                        "fixed: must be an ({n},) bool array, got {}",
+                        shape(f)
+                    )));
+                }
+                v
+            }
+        };
+        let v = match velocities {
+            None => vec![0.0; 3 * n],
+            Some(v) => {
+                let v = rows_f64(v, "velocities", 3)?;
+                if v.len() != 3 * n {
+                    return Err(value_error(format!(
+                        "velocities: must be ({n}, 3) like positions"
+                    )));
+                }
+                v
+            }
+        };
+        let mut system = System::new();
+        for i in 0..n {
+            let p = [x[3 * i], x[3 * i + 1], x[3 * i + 2]];
+            let vi = [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
+            system
+                .add_node(p, vi, m[i], fixed[i])
+                .map_err(|e| value_error(format!("masses[{i}]: {e}")))?;
+        }
+        let mut spring_list = Vec::new();
+        if let Some(sp) = springs {
+            let ends = rows_index(sp, "springs", 2, n)?;
+            let count = ends.len() / 2;
+            let lengths: Vec<f64> = (0..count)
+                .map(|k| {
+                    let (a, b) = (ends[2 * k], ends[2 * k + 1]);
+                    (0..3)
+                        .map(|c| (x[3 * a + c] - x[3 * b + c]).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .collect();
+            let k = per_row(stiffness, "stiffness", count, None)?;
+            let l = per_row(rest_length, "rest_length", count, Some(&lengths))?;
+            for s in 0..count {
+                if ends[2 * s] == ends[2 * s + 1] {
+                    return Err(value_error(format!(
+                        "springs[{s}]: joins node {} to itself",
+                        ends[2 * s]
+                    )));
+                }
+                if !(k[s].is_finite() && k[s] >= 0.0) {
+                    return Err(value_error(format!(
+                        "stiffness[{s}]: must be finite and >= 0 N/m, got {}",
+                        k[s]
+                    )));
+                }
+                if !(l[s].is_finite() && l[s] >= 0.0) {
+                    return Err(value_error(format!(
+                        "rest_length[{s}]: must be finite and >= 0 m, got {}",
+                        l[s]
+                    )));
+                }
+                spring_list.push(Spring::new(ends[2 * s], ends[2 * s + 1], k[s], l[s]));
+            }
+        } else if stiffness.is_some() || rest_length.is_some() {
+            return Err(value_error("stiffness: given without springs"));
+        }
+        let tris: Vec<[usize; 3]> = match triangles {
+            None => Vec::new(),
+            Some(t) => rows_index(t, "triangles", 3, n)?
+                .chunks(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
+        };
+        let needs_triangles = |key: &str| -> PyResult<()> {
+            if tris.is_empty() {
+                Err(value_error(format!("{key}: needs triangles")))
+            } else {
+                Ok(())
+            }
+        };
+        let membrane = match youngs_modulus {
+            Some(y) => {
+                needs_triangles("youngs_modulus")?;
+                let mat = MembraneMaterial {
+                    youngs_modulus: y,
+                    poisson_ratio,
+                    thickness,
+                };
+                mat.validate().map_err(value_error)?;
+                Some(mat)
+            }
+            None => None,
+        };
+        let bending = match (bending_model.as_deref(), bending_stiffness) {
+            (None, None) => None,
+            (model, k) => {
+                needs_triangles("bending_stiffness")?;
+                let model = match model.unwrap_or("dihedral") {
+                    "dihedral" => BendingModel::Dihedral,
+                    "quadratic" => BendingModel::Quadratic,
+                    other => {
+                        return Err(value_error(format!(
+                            "bending_model: unknown model `{other}` (expected one of: dihedral, quadratic)"
+                        )))
+                    }
+                };
+                let k =
+                    k.ok_or_else(|| value_error("bending_stiffness: required with bending_model"))?;
+                if !(k.is_finite() && k >= 0.0) {
+                    return Err(value_error(format!(
+                        "bending_stiffness: must be finite and >= 0 J, got {k}"
+                    )));
+                }
+                Some(Bending {
+                    model,
+                    stiffness: k,
+                })
+            }
+        };
+        if gravity.iter().any(|g| !g.is_finite()) {
+            return Err(value_error("gravity: must be finite"));
+        }
+        let rest_positions = if tris.is_empty() {
+            Vec::new()
+        } else {
+            x.clone()
+        };
+        let mut scene = Scene {
+            name: name.clone(),
+            description: format!("{name}: a system from arrays ({n} nodes)"),
+            gravity,
+            method: engine::integrator::Method::parse("backward-euler", "method")
+                .map_err(value_error)?,
+            dt: 1.0 / 60.0,
+            steps: 60,
+            solver: Default::default(),
+            system,
+            springs: spring_list,
+            triangles: tris,
+            rest_positions,
+            cloth: None,
+            colliders: Vec::new(),
+            contact: Default::default(),
+            membrane,
+            damping: Default::default(),
+            bending,
+        };
+        scene.validate().map_err(value_error)?;
+        // Every energy term is built once here, so a bad mesh fails now, not at the first step.
+        scene.energy().map_err(value_error)?;
+        apply(&mut scene, overrides)?;
+        Ok(Self { scene })
+    }
+
+    /// Node positions, `(n, 3)`, m.
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        points(py, &self.scene.system.positions)
+    }
+    /// Node masses, `(n,)`, kg.
+    #[getter]
+    fn masses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.scene.system.masses)
+    }
+    /// Which nodes are pinned, `(n,)`.
+    #[getter]
+    fn fixed<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_slice(py, &self.scene.system.fixed)
+    }
+    /// Springs: `(ends (m, 2), stiffness (m,), rest_length (m,))`.
+    #[getter]
+    #[allow(clippy::type_complexity)]
+    fn springs<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<i64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<f64>>,
+    )> {
+        let s = &self.scene.springs;
+        let ends: Vec<i64> = s.iter().flat_map(|s| [s.a as i64, s.b as i64]).collect();
+        let k: Vec<f64> = s.iter().map(|s| s.stiffness).collect();
+        let l: Vec<f64> = s.iter().map(|s| s.rest_length).collect();
+        Ok((
+            PyArray1::from_slice(py, &ends).reshape([s.len(), 2])?,
+            PyArray1::from_slice(py, &k),
+            PyArray1::from_slice(py, &l),
+        ))
+    }
+    /// Cloth triangles, `(t, 3)` node indices.
+    #[getter]
+    fn triangles<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let t: Vec<i64> = self
+            .scene
+            .triangles
+            .iter()
+            .flatten()
+            .map(|&v| v as i64)
+            .collect();
+        PyArray1::from_slice(py, &t).reshape([self.scene.triangles.len(), 3])
+    }
+    /// Gravity, m/s².
+    #[getter]
+    fn gravity(&self) -> [f64; 3] {
+        self.scene.gravity
+    }
+    /// The Newton step tolerance, m/s.
+    #[getter]
+    fn tolerance(&self) -> f64 {
+        self.scene.solver.tolerance
+    }
+    #[getter]
+    fn max_iterations(&self) -> usize {
+        self.scene.solver.max_iterations
+    }
+    #[getter]
+    fn line_search(&self) -> &'static str {
+        self.scene.solver.line_search.name()
+    }
+    #[getter]
+    fn hessian(&self) -> &'static str {
+        self.scene.solver.hessian.name()
     }
 
     /// A simulation of the scene, at its initial state.

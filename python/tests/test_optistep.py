@@ -102,3 +102,91 @@ def test_run_calls_back_every_n_steps():
 def test_scenes_lists_the_builtins():
     names = [n for n, _ in optistep.scenes()]
     assert "cloth" in names and "drape" in names
+
+
+def solver_of(scene):
+    """The solver keywords that reproduce `scene`'s settings."""
+    return dict(
+        dt=scene.dt,
+        method=scene.method,
+        tolerance=scene.tolerance,
+        max_iterations=scene.max_iterations,
+        line_search=scene.line_search,
+        hessian=scene.hessian,
+    )
+
+
+def same_run(a, b, steps):
+    sa, sb = a.simulation(), b.simulation()
+    sa.run(steps)
+    sb.run(steps)
+    assert np.array_equal(sa.positions, sb.positions)
+    assert np.array_equal(sa.velocities, sb.velocities)
+    return sa
+
+
+def test_a_spring_system_from_arrays_is_the_scene_it_came_from():
+    scene = optistep.Scene.load("cloth", resolution=7)
+    ends, k, rest = scene.springs
+    # Lists work as well as arrays.
+    same = optistep.Scene.from_arrays(
+        scene.positions.tolist(),
+        scene.masses,
+        fixed=scene.fixed,
+        springs=ends,
+        stiffness=k,
+        rest_length=rest,
+        gravity=scene.gravity,
+        **solver_of(scene),
+    )
+    sim = same_run(scene, same, 15)
+    assert sim.steps_taken == 15
+
+
+def test_a_membrane_with_dihedral_bending_from_arrays_is_the_cloth_scene():
+    # stiff-cloth's [cloth] material, given as keywords on its own mesh.
+    scene = optistep.Scene.load("stiff-cloth", resolution=6)
+    same = optistep.Scene.from_arrays(
+        scene.positions,
+        scene.masses,
+        fixed=scene.fixed,
+        triangles=scene.triangles,
+        youngs_modulus=1e7,
+        poisson_ratio=0.3,
+        thickness=1e-3,
+        bending_model="dihedral",
+        bending_stiffness=1e-4,
+        gravity=scene.gravity,
+        **solver_of(scene),
+    )
+    same_run(scene, same, 10)
+    # A different modulus is a different run: the comparison can fail.
+    other = optistep.Scene.from_arrays(
+        scene.positions, scene.masses, fixed=scene.fixed, triangles=scene.triangles,
+        youngs_modulus=2e7, bending_model="dihedral", bending_stiffness=1e-4,
+        gravity=scene.gravity, **solver_of(scene),
+    )
+    with pytest.raises(AssertionError):
+        same_run(scene, other, 10)
+
+
+def test_bad_arrays_are_named():
+    x = np.zeros((3, 3))
+    x[1, 0] = x[2, 1] = 1.0
+    m = np.ones(3)
+    with pytest.raises(ValueError, match=r"^positions: must be an \(n, 3\) array"):
+        optistep.Scene.from_arrays(np.zeros(6), m)
+    with pytest.raises(ValueError, match=r"^springs\[1\]: node 7 does not exist \(there are 3\)"):
+        optistep.Scene.from_arrays(x, m, springs=[[0, 1], [1, 7]], stiffness=10.0)
+    with pytest.raises(ValueError, match=r"^stiffness\[0\]: must be finite and >= 0"):
+        optistep.Scene.from_arrays(x, m, springs=[[0, 1]], stiffness=-1.0)
+    with pytest.raises(ValueError, match=r"^masses\[2\]"):
+        optistep.Scene.from_arrays(x, [1.0, 1.0, 0.0])
+    with pytest.raises(ValueError, match=r"^youngs_modulus: needs triangles"):
+        optistep.Scene.from_arrays(x, m, youngs_modulus=1e5)
+    with pytest.raises(ValueError, match=r"^bending_model: unknown model"):
+        optistep.Scene.from_arrays(x, m, triangles=[[0, 1, 2]], bending_model="cubic", bending_stiffness=1.0)
+    with pytest.raises(ValueError, match=r"^positions\[1\]: must be finite"):
+        y = x.copy()
+        y[1, 2] = np.nan
+        optistep.Scene.from_arrays(y, m)
