@@ -726,10 +726,233 @@ fn scenes() -> PyResult<Vec<(String, String)>> {
         .collect()
 }
 
+/// The methods, steps and span of a study: each as the command line defaults it unless given,
+/// checked with errors naming the keyword.
+struct Plan {
+    methods: Vec<engine::integrator::Method>,
+    dts: Vec<f64>,
+    t_end: f64,
+}
+
+fn plan(
+    scene: &Scene,
+    methods: Option<Vec<String>>,
+    default_methods: &str,
+    dts: Option<Vec<f64>>,
+    t_end: Option<f64>,
+) -> PyResult<Plan> {
+    let names: Vec<String> = match methods {
+        Some(m) => m,
+        None => default_methods.split(',').map(str::to_string).collect(),
+    };
+    let methods = names
+        .iter()
+        .map(|m| engine::integrator::Method::parse_spec(m, "methods").map_err(value_error))
+        .collect::<PyResult<Vec<_>>>()?;
+    if methods.is_empty() {
+        return Err(value_error("methods: must name at least one method"));
+    }
+    let dts = match dts {
+        Some(d) => d
+            .into_iter()
+            .map(|h| {
+                engine::integrator::check_time_step(h).map_err(|e| {
+                    value_error(format!("dts: {}", engine::scene::SceneError::from(e)))
+                })
+            })
+            .collect::<PyResult<Vec<_>>>()?,
+        None => engine::study::defaults::dts(scene.dt),
+    };
+    if dts.is_empty() {
+        return Err(value_error("dts: must give at least one step"));
+    }
+    let t_end = t_end.unwrap_or(scene.dt * scene.steps as f64);
+    if !(t_end.is_finite() && t_end > 0.0) {
+        return Err(value_error(format!(
+            "t_end: must be finite and > 0 s, got {t_end}"
+        )));
+    }
+    for &dt in &dts {
+        engine::study::frame_schedule(t_end, dt, 1)
+            .map_err(|e| value_error(format!("dts: {e}")))?;
+    }
+    Ok(Plan {
+        methods,
+        dts,
+        t_end,
+    })
+}
+
+/// A dict of NumPy arrays: numbers as float64, counts as int64, names as str arrays.
+fn table<'py>(
+    py: Python<'py>,
+    numbers: Vec<(&str, Vec<f64>)>,
+    counts: Vec<(&str, Vec<i64>)>,
+    names: Vec<(&str, Vec<String>)>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let np = py.import("numpy")?;
+    let d = PyDict::new(py);
+    for (k, v) in names {
+        d.set_item(k, np.call_method1("array", (v,))?)?;
+    }
+    for (k, v) in numbers {
+        d.set_item(k, PyArray1::from_vec(py, v))?;
+    }
+    for (k, v) in counts {
+        d.set_item(k, PyArray1::from_vec(py, v))?;
+    }
+    Ok(d)
+}
+
+fn label(m: &engine::integrator::Method) -> String {
+    m.build().name()
+}
+
+/// Error against run time: every method × step against a reference solution (implicit midpoint
+/// at the smallest step over 8, checked against twice that), as `optistep study
+/// work-precision` computes it. Returns the columns of its `work_precision.csv` as arrays.
+#[pyfunction]
+#[pyo3(signature = (scene, methods = None, dts = None, t_end = None, reference_dt = None, repeats = 1))]
+fn work_precision<'py>(
+    py: Python<'py>,
+    scene: &PyScene,
+    methods: Option<Vec<String>>,
+    dts: Option<Vec<f64>>,
+    t_end: Option<f64>,
+    reference_dt: Option<f64>,
+    repeats: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    use engine::study::{self, defaults, Reference};
+    let scene = &scene.scene;
+    let p = plan(scene, methods, defaults::WORK_PRECISION_METHODS, dts, t_end)?;
+    if repeats == 0 {
+        return Err(value_error("repeats: must be > 0, got 0"));
+    }
+    let dt_ref = reference_dt.unwrap_or_else(|| defaults::work_precision_reference_dt(&p.dts));
+    let frames = defaults::work_precision_frames(p.t_end, &p.dts, dt_ref);
+    let rows = py
+        .detach(|| {
+            let build = |m, h, s: &_| scene.simulation_with(m, h, s);
+            let r = Reference::compute(&build, p.t_end, dt_ref, frames, &scene.solver)?;
+            Ok::<_, study::StudyError>(study::work_precision(
+                &build,
+                &p.methods,
+                &p.dts,
+                &scene.solver,
+                p.t_end,
+                frames,
+                &r,
+                repeats,
+            ))
+        })
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    table(
+        py,
+        vec![
+            ("dt", rows.iter().map(|w| w.dt).collect()),
+            ("tolerance", rows.iter().map(|w| w.tolerance).collect()),
+            (
+                "error_final",
+                rows.iter().map(|w| w.errors.final_time).collect(),
+            ),
+            ("error_l2", rows.iter().map(|w| w.errors.l2).collect()),
+            ("error_linf", rows.iter().map(|w| w.errors.linf).collect()),
+            ("seconds", rows.iter().map(|w| w.seconds).collect()),
+        ],
+        vec![
+            (
+                "newton_iterations",
+                rows.iter().map(|w| w.newton_iterations as i64).collect(),
+            ),
+            (
+                "ls_evaluations",
+                rows.iter().map(|w| w.ls_evaluations as i64).collect(),
+            ),
+        ],
+        vec![
+            ("method", rows.iter().map(|w| label(&w.method)).collect()),
+            (
+                "line_search",
+                rows.iter()
+                    .map(|w| w.line_search.name().to_string())
+                    .collect(),
+            ),
+            (
+                "status",
+                rows.iter().map(|w| w.status.to_string()).collect(),
+            ),
+        ],
+    )
+}
+
+/// Convergence order: final-time error against the step for each method (reference at the
+/// smallest step over 16), as `optistep study order` computes it. Returns the columns of its
+/// `order.csv` and of its `order_slopes.csv`, as two dicts of arrays.
+#[pyfunction]
+#[pyo3(signature = (scene, methods = None, dts = None, t_end = None, reference_dt = None))]
+fn order<'py>(
+    py: Python<'py>,
+    scene: &PyScene,
+    methods: Option<Vec<String>>,
+    dts: Option<Vec<f64>>,
+    t_end: Option<f64>,
+    reference_dt: Option<f64>,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    use engine::study::{self, defaults, Reference};
+    let scene = &scene.scene;
+    let p = plan(scene, methods, defaults::ORDER_METHODS, dts, t_end)?;
+    let dt_ref = reference_dt.unwrap_or_else(|| defaults::order_reference_dt(&p.dts));
+    let (rows, fits) = py
+        .detach(|| {
+            let build = |m, h, s: &_| scene.simulation_with(m, h, s);
+            let r = Reference::compute(&build, p.t_end, dt_ref, 1, &scene.solver)?;
+            Ok::<_, study::StudyError>(study::order(
+                &build,
+                &p.methods,
+                &p.dts,
+                &scene.solver,
+                p.t_end,
+                &r,
+            ))
+        })
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let points = table(
+        py,
+        vec![
+            ("dt", rows.iter().map(|o| o.dt).collect()),
+            ("error_final", rows.iter().map(|o| o.error_final).collect()),
+        ],
+        vec![],
+        vec![("method", rows.iter().map(|o| label(&o.method)).collect())],
+    )?;
+    let slopes = table(
+        py,
+        vec![(
+            "fitted_slope",
+            fits.iter().map(|f| f.fitted.unwrap_or(f64::NAN)).collect(),
+        )],
+        vec![(
+            "theoretical_order",
+            fits.iter().map(|f| f.theoretical as i64).collect(),
+        )],
+        vec![("method", fits.iter().map(|f| label(&f.method)).collect())],
+    )?;
+    Ok((points, slopes))
+}
+
 #[pymodule]
 fn optistep(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScene>()?;
     m.add_class::<PySimulation>()?;
     m.add_function(wrap_pyfunction!(scenes, m)?)?;
+    let py = m.py();
+    let study = PyModule::new(py, "study")?;
+    study.add_function(wrap_pyfunction!(work_precision, &study)?)?;
+    study.add_function(wrap_pyfunction!(order, &study)?)?;
+    m.add_submodule(&study)?;
+    // `import optistep.study` finds it too.
+    py.import("sys")?
+        .getattr("modules")?
+        .set_item("optistep.study", &study)?;
     Ok(())
 }

@@ -190,3 +190,49 @@ def test_bad_arrays_are_named():
         y = x.copy()
         y[1, 2] = np.nan
         optistep.Scene.from_arrays(y, m)
+
+
+def read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_work_precision_study_matches_the_cli_csv_but_for_seconds():
+    import optistep.study
+
+    scene = optistep.Scene.load("smooth-chain")
+    kw = dict(methods=["backward-euler", "newmark:0.3:0.6"], dts=[0.02, 0.01], t_end=0.4)
+    rows = optistep.study.work_precision(scene, repeats=1, **kw)
+    with tempfile.TemporaryDirectory() as d:
+        subprocess.run(
+            [cli(), "study", "work-precision", "smooth-chain", "--methods", "backward-euler,newmark:0.3:0.6",
+             "--dts", "0.02,0.01", "--t-end", "0.4", "--repeats", "1", "--out", d],
+            check=True, capture_output=True,
+        )
+        expected = read_csv(os.path.join(d, "work_precision.csv"))
+    assert len(expected) == 4 and all(len(v) == 4 for v in rows.values())
+    assert set(rows) == set(expected[0])
+    for k, e in enumerate(expected):
+        for column, text in e.items():
+            if column == "seconds":
+                assert rows[column][k] > 0
+            elif column in ("method", "line_search", "status"):
+                assert rows[column][k] == text, column
+            else:
+                assert float(rows[column][k]) == float(text), column
+
+
+def test_an_order_study_fits_the_theoretical_orders():
+    import optistep.study
+
+    scene = optistep.Scene.load("smooth-chain")
+    points, slopes = optistep.study.order(
+        scene, methods=["backward-euler", "trapezoid"], dts=[0.02, 0.01, 0.005], t_end=0.4
+    )
+    assert list(points["method"]) == ["backward-euler"] * 3 + ["trapezoid"] * 3
+    assert list(slopes["theoretical_order"]) == [1, 2]
+    assert slopes["fitted_slope"] == pytest.approx([1.0, 2.0], abs=0.15)
+    with pytest.raises(ValueError, match=r"^methods"):
+        optistep.study.order(scene, methods=["sideways"])
+    with pytest.raises(ValueError, match=r"^dts: "):
+        optistep.study.order(scene, dts=[-0.01])

@@ -198,6 +198,34 @@ impl Method {
             .ok_or_else(|| crate::error::unknown_name(setting, "method", name, &Self::NAMES))
     }
 
+    /// A method as a study lists it: a name, or `newmark:β:γ` / `family:β:θ:γ` with its
+    /// parameters; the error names `setting`.
+    pub fn parse_spec(spec: &str, setting: &str) -> Result<Self, ModelError> {
+        let mut parts = spec.trim().split(':');
+        let name = parts.next().unwrap_or_default();
+        let bad = |problem: String| ModelError::Setting {
+            setting: setting.into(),
+            problem,
+        };
+        let nums: Vec<f64> = parts
+            .map(|p| {
+                p.parse::<f64>()
+                    .map_err(|_| bad(format!("`{spec}`: `{p}` is not a number")))
+            })
+            .collect::<Result<_, _>>()?;
+        let (b, t, g) = match (name, nums.as_slice()) {
+            (_, []) => (None, None, None),
+            ("newmark", [b, g]) => (Some(*b), None, Some(*g)),
+            ("family", [b, t, g]) => (Some(*b), Some(*t), Some(*g)),
+            _ => {
+                return Err(bad(format!(
+                    "`{spec}`: parameters are newmark:β:γ or family:β:θ:γ"
+                )))
+            }
+        };
+        Self::parse(name, setting)?.with_parameters(b, t, g)
+    }
+
     /// The name of the method (without parameters).
     pub fn name(&self) -> &'static str {
         match self {

@@ -77,6 +77,40 @@ impl fmt::Display for RunStatus {
     }
 }
 
+/// What a study runs unless told otherwise: one place for the command line and the Python
+/// package, so the same call gives the same table.
+pub mod defaults {
+    /// The rules a work–precision study compares.
+    pub const WORK_PRECISION_METHODS: &str =
+        "backward-euler,bdf2,trapezoid,implicit-midpoint,newmark";
+    /// The rules an order study fits.
+    pub const ORDER_METHODS: &str =
+        "backward-euler,trapezoid,implicit-midpoint,bdf2,newmark,newmark:0.3:0.6";
+
+    /// The steps studied: the scene's `h`, `h/2`, `h/4`, `h/8`.
+    pub fn dts(dt: f64) -> Vec<f64> {
+        (0..4).map(|k| dt / f64::powi(2.0, k)).collect()
+    }
+
+    /// A work–precision study's reference step: the smallest studied step over 8.
+    pub fn work_precision_reference_dt(dts: &[f64]) -> f64 {
+        dts.iter().copied().fold(f64::INFINITY, f64::min) / 8.0
+    }
+
+    /// An order study's reference step: the smallest studied step over 16.
+    pub fn order_reference_dt(dts: &[f64]) -> f64 {
+        dts.iter().copied().fold(f64::INFINITY, f64::min) / 16.0
+    }
+
+    /// The frames (at most 10) a work–precision study compares at: every studied step and the
+    /// reference's `h` and `2h` divide into them.
+    pub fn work_precision_frames(t_end: f64, dts: &[f64], dt_ref: f64) -> usize {
+        let mut all = dts.to_vec();
+        all.extend([dt_ref, 2.0 * dt_ref]);
+        super::common_frames(t_end, &all, 10)
+    }
+}
+
 /// Number of steps of size `dt` in `[0, t_end]` and the step stride between `frames` saved
 /// frames; fails unless `t_end/dt` is (to 1e-9) a whole multiple of `frames`.
 pub fn frame_schedule(t_end: f64, dt: f64, frames: usize) -> Result<(usize, usize), String> {

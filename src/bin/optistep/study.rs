@@ -71,24 +71,8 @@ pub struct Common {
 pub fn parse_methods(list: &str) -> Result<Vec<Method>> {
     list.split(',')
         .map(|item| {
-            let mut parts = item.trim().split(':');
-            let name = parts.next().unwrap_or_default();
-            let nums: Vec<f64> = parts
-                .map(|p| {
-                    p.parse::<f64>()
-                        .with_context(|| format!("--methods: `{item}`: `{p}` is not a number"))
-                })
-                .collect::<Result<_>>()?;
-            let (b, t, g) = match (name, nums.as_slice()) {
-                (_, []) => (None, None, None),
-                ("newmark", [b, g]) => (Some(*b), None, Some(*g)),
-                ("family", [b, t, g]) => (Some(*b), Some(*t), Some(*g)),
-                _ => bail!("--methods: `{item}`: parameters are newmark:β:γ or family:β:θ:γ"),
-            };
-            let m = Method::parse(name, "--methods")
-                .and_then(|m| m.with_parameters(b, t, g))
-                .map_err(|e| anyhow::anyhow!("{}", SceneError::from(e)))?;
-            Ok(m)
+            Method::parse_spec(item, "--methods")
+                .map_err(|e| anyhow::anyhow!("{}", SceneError::from(e)))
         })
         .collect()
 }
@@ -144,7 +128,7 @@ fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
                 })
             })
             .collect::<Result<_>>()?,
-        None => (0..4).map(|k| scene.dt / f64::powi(2.0, k)).collect(),
+        None => study::defaults::dts(scene.dt),
     };
     let t_end = c.t_end.unwrap_or(scene.dt * scene.steps as f64);
     if !(t_end.is_finite() && t_end > 0.0) {
@@ -202,16 +186,11 @@ pub fn run(study: Study) -> Result<()> {
 }
 
 fn work_precision(c: &Common) -> Result<()> {
-    let s = setup(
-        c,
-        "work-precision",
-        "backward-euler,bdf2,trapezoid,implicit-midpoint,newmark",
-    )?;
-    let dt_min = s.dts.iter().copied().fold(f64::INFINITY, f64::min);
-    let dt_ref = c.reference_dt.unwrap_or(dt_min / 8.0);
-    let mut all = s.dts.clone();
-    all.extend([dt_ref, 2.0 * dt_ref]);
-    let frames = study::common_frames(s.t_end, &all, 10);
+    let s = setup(c, "work-precision", study::defaults::WORK_PRECISION_METHODS)?;
+    let dt_ref = c
+        .reference_dt
+        .unwrap_or_else(|| study::defaults::work_precision_reference_dt(&s.dts));
+    let frames = study::defaults::work_precision_frames(s.t_end, &s.dts, dt_ref);
     let r = reference(&s, dt_ref, frames)?;
     let build = builder(&s.scene);
     let rows = study::work_precision(
@@ -293,13 +272,11 @@ fn work_precision(c: &Common) -> Result<()> {
 }
 
 fn order(c: &Common) -> Result<()> {
-    let s = setup(
-        c,
-        "order",
-        "backward-euler,trapezoid,implicit-midpoint,bdf2,newmark,newmark:0.3:0.6",
-    )?;
-    let dt_min = s.dts.iter().copied().fold(f64::INFINITY, f64::min);
-    let r = reference(&s, c.reference_dt.unwrap_or(dt_min / 16.0), 1)?;
+    let s = setup(c, "order", study::defaults::ORDER_METHODS)?;
+    let dt_ref = c
+        .reference_dt
+        .unwrap_or_else(|| study::defaults::order_reference_dt(&s.dts));
+    let r = reference(&s, dt_ref, 1)?;
     let build = builder(&s.scene);
     let (rows, fits) = study::order(&build, &s.methods, &s.dts, &s.scene.solver, s.t_end, &r);
     let lines: Vec<Vec<String>> = rows
