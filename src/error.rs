@@ -115,6 +115,14 @@ pub enum StepError {
         /// argmin's message
         reason: String,
     },
+    /// An energy term failed to evaluate ([`crate::energy::Energy::failure`]).
+    #[error("step {step}: {message}")]
+    Energy {
+        /// step number
+        step: usize,
+        /// the term's message
+        message: String,
+    },
 }
 
 /// The error for a name that is not one of `expected`: ``{setting}: unknown {what} `{name}`

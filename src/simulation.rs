@@ -282,10 +282,16 @@ impl Simulation {
                     .ctrlc(false)
                     .timer(false)
                     .run()
-                    .map_err(|e| StepError::Optimiser {
-                        step,
-                        reason: e.to_string(),
+                    .map_err(|e| match self.energy.failure() {
+                        Some(message) => StepError::Energy { step, message },
+                        None => StepError::Optimiser {
+                            step,
+                            reason: e.to_string(),
+                        },
                     })?;
+                if let Some(message) = self.energy.failure() {
+                    return Err(StepError::Energy { step, message });
+                }
                 let mut newton = result.solver;
                 let mut state = result.state;
                 stats = std::mem::take(&mut newton.stats);
@@ -351,6 +357,11 @@ impl Simulation {
                 v1[k] = 0.0;
             }
         }
+        // A term that failed anywhere in the step (its start, the solve, the rebuild) stops
+        // it before the state moves.
+        if let Some(message) = self.energy.failure() {
+            return Err(StepError::Energy { step, message });
+        }
         if x1.iter().any(|v| !v.is_finite()) {
             return Err(StepError::NonFinite {
                 step,
@@ -363,18 +374,28 @@ impl Simulation {
                 quantity: "velocity",
             });
         }
-        self.system.positions = x1;
-        self.system.velocities = v1;
+        // The new state's energy, measured before the state moves: a term failing here (or
+        // the energy going non-finite) leaves the step undone.
+        let previous = (
+            std::mem::replace(&mut self.system.positions, x1),
+            std::mem::replace(&mut self.system.velocities, v1),
+        );
+        let energy = self.total_energy();
+        let failed = match self.energy.failure() {
+            Some(message) => Some(StepError::Energy { step, message }),
+            None => (!energy.is_finite()).then_some(StepError::NonFinite {
+                step,
+                quantity: "energy",
+            }),
+        };
+        if let Some(e) = failed {
+            (self.system.positions, self.system.velocities) = previous;
+            return Err(e);
+        }
         self.steps_taken = step;
         self.time = step as f64 * h;
         stats.time = self.time;
-        stats.energy = self.total_energy();
-        if !stats.energy.is_finite() {
-            return Err(StepError::NonFinite {
-                step,
-                quantity: "energy",
-            });
-        }
+        stats.energy = energy;
         stats.timings.contact = self.energy.take_contact_time();
         stats.timings.total = start.elapsed();
         Ok(stats)

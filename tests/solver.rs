@@ -376,3 +376,80 @@ fn nested_dissection_gives_the_same_steps() {
         common::max_diff(&amd, &nd)
     );
 }
+
+/// A term that fails from its `after`-th evaluation on (as a Python callback that raises):
+/// NaN from `energy`, and `failure()` says why.
+struct FailsAfter {
+    after: usize,
+    calls: std::sync::atomic::AtomicUsize,
+}
+
+impl optistep::energy::Energy for FailsAfter {
+    fn name(&self) -> &str {
+        "fails-after"
+    }
+    fn energy(&self, _x: &[f64]) -> f64 {
+        let n = self.calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if n >= self.after {
+            f64::NAN
+        } else {
+            0.0
+        }
+    }
+    fn add_gradient(&self, _x: &[f64], _grad: &mut [f64]) {}
+    fn add_hessian(
+        &self,
+        _x: &[f64],
+        _mode: optistep::energy::HessianMode,
+        _out: &mut optistep::energy::HessianTriplets,
+    ) {
+    }
+    fn failure(&self) -> Option<String> {
+        (self.calls.load(std::sync::atomic::Ordering::SeqCst) > self.after)
+            .then(|| "the callback raised".to_string())
+    }
+}
+
+/// A failing term stops the step with its own message and leaves the state where it was —
+/// its NaN is never taken for a step that was too long.
+#[test]
+fn a_failing_term_stops_the_step_with_its_message_and_the_state_intact() {
+    for after in [0, 1, 3, 7] {
+        let (sys, springs) = common::chain(4, 100.0, 0.5, 0.1, 0.2);
+        let mut energy = common::energy(&sys, &springs, Some([0.0, -9.81, 0.0]));
+        energy.push(FailsAfter {
+            after,
+            calls: Default::default(),
+        });
+        let mut sim = optistep::Simulation::new(
+            sys,
+            energy,
+            Method::BackwardEuler,
+            0.01,
+            SolverSettings::default(),
+        )
+        .unwrap();
+        let start = sim.system().positions.clone();
+        let mut failed = None;
+        for _ in 0..5 {
+            let before = (sim.system().positions.clone(), sim.steps_taken());
+            match sim.step() {
+                Ok(_) => {}
+                Err(e) => {
+                    failed = Some((e, before));
+                    break;
+                }
+            }
+        }
+        let (e, (x, taken)) = failed.expect("the term failed within five steps");
+        assert!(
+            matches!(&e, optistep::StepError::Energy { message, .. } if message == "the callback raised"),
+            "after {after}: {e}"
+        );
+        assert_eq!(sim.steps_taken(), taken);
+        assert_eq!(sim.system().positions, x);
+        if after == 0 {
+            assert_eq!(x, start);
+        }
+    }
+}

@@ -221,6 +221,270 @@ fn shape(obj: &Bound<'_, PyAny>) -> String {
         })
 }
 
+/// The slot where a Python energy keeps the exception of its last failed call, shared with the
+/// simulation that raises it.
+type ErrorSlot = std::sync::Arc<Mutex<Option<PyErr>>>;
+
+/// An energy written in Python: an object with `energy(x)`, `gradient(x)` and, optionally,
+/// `hessian(x)` returning triplets `(rows, cols, values)` (full DOF indices, both triangles;
+/// the same `(rows, cols)` at every call) and accepting `projected=True` for the projected
+/// strategy. Without `hessian`, central differences of the gradient stand in, with a warning.
+/// An exception raised by any of them stops the step and reaches the caller.
+struct PyEnergy {
+    object: Py<PyAny>,
+    name: String,
+    has_hessian: bool,
+    projected: bool,
+    pattern: Mutex<Option<(Vec<i64>, Vec<i64>)>>,
+    error: ErrorSlot,
+}
+
+impl PyEnergy {
+    fn new(object: &Bound<'_, PyAny>) -> PyResult<Self> {
+        for m in ["energy", "gradient"] {
+            if !object.hasattr(m)? {
+                return Err(value_error(format!(
+                    "energies: {} has no `{m}(x)` method",
+                    object.repr()?
+                )));
+            }
+        }
+        let name = object
+            .get_type()
+            .name()
+            .map(|n| n.to_string())
+            .unwrap_or_else(|_| "python energy".into());
+        let has_hessian = object.hasattr("hessian")?;
+        if !has_hessian {
+            let warnings = object.py().import("warnings")?;
+            warnings.call_method1(
+                "warn",
+                (format!(
+                    "{name} has no hessian(x): a finite-difference Hessian of its gradient is used \
+                     (6n gradient calls per Newton iteration, a dense pattern)"
+                ),),
+            )?;
+        }
+        // Whether hessian takes `projected`: its signature says.
+        let projected = has_hessian
+            && object
+                .py()
+                .import("inspect")?
+                .call_method1("signature", (object.getattr("hessian")?,))
+                .and_then(|sig| sig.getattr("parameters"))
+                .and_then(|p| p.contains("projected"))
+                .unwrap_or(false);
+        Ok(Self {
+            object: object.clone().unbind(),
+            name,
+            has_hessian,
+            projected,
+            pattern: Mutex::new(None),
+            error: Default::default(),
+        })
+    }
+
+    fn failed(&self) -> bool {
+        self.error.lock().map(|e| e.is_some()).unwrap_or(true)
+    }
+
+    /// Runs `f` with the interpreter, keeping its exception (the first one) if it raises.
+    fn call<T>(
+        &self,
+        fallback: T,
+        f: impl FnOnce(Python<'_>, &Bound<'_, PyAny>) -> PyResult<T>,
+    ) -> T {
+        if self.failed() {
+            return fallback;
+        }
+        Python::attach(|py| match f(py, self.object.bind(py)) {
+            Ok(v) => v,
+            Err(e) => {
+                if let Ok(mut slot) = self.error.lock() {
+                    slot.get_or_insert(e);
+                }
+                fallback
+            }
+        })
+    }
+
+    fn gradient_of(&self, py: Python<'_>, obj: &Bound<'_, PyAny>, x: &[f64]) -> PyResult<Vec<f64>> {
+        let g = obj.call_method1("gradient", (points(py, x)?,))?;
+        let g = rows_f64(
+            &g.call_method1("reshape", ((-1i64, 3i64),))?,
+            "gradient(x)",
+            3,
+        )?;
+        if g.len() != x.len() {
+            return Err(value_error(format!(
+                "gradient(x): returned {} values for {} coordinates",
+                g.len(),
+                x.len()
+            )));
+        }
+        Ok(g)
+    }
+}
+
+impl engine::energy::Energy for PyEnergy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn energy(&self, x: &[f64]) -> f64 {
+        self.call(f64::NAN, |py, obj| {
+            let e: f64 = obj
+                .call_method1("energy", (points(py, x)?,))?
+                .extract()
+                .map_err(|_| value_error("energy(x): must return a number"))?;
+            Ok(e)
+        })
+    }
+
+    fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
+        let g = self.call(None, |py, obj| Ok(Some(self.gradient_of(py, obj, x)?)));
+        match g {
+            Some(g) => grad.iter_mut().zip(g).for_each(|(a, b)| *a += b),
+            None => grad.fill(f64::NAN),
+        }
+    }
+
+    fn add_hessian(
+        &self,
+        x: &[f64],
+        mode: engine::energy::HessianMode,
+        out: &mut engine::energy::HessianTriplets,
+    ) {
+        let n = x.len();
+        let triplets = self.call(None, |py, obj| {
+            if !self.has_hessian {
+                // Central differences of the gradient, column by column.
+                let step = 1e-6 * x.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                let (mut rows, mut cols, mut values) = (Vec::new(), Vec::new(), Vec::new());
+                let mut y = x.to_vec();
+                for j in 0..n {
+                    y[j] = x[j] + step;
+                    let gp = self.gradient_of(py, obj, &y)?;
+                    y[j] = x[j] - step;
+                    let gm = self.gradient_of(py, obj, &y)?;
+                    y[j] = x[j];
+                    for i in 0..n {
+                        rows.push(i as i64);
+                        cols.push(j as i64);
+                        values.push((gp[i] - gm[i]) / (2.0 * step));
+                    }
+                }
+                return Ok(Some((rows, cols, values)));
+            }
+            let h = if self.projected {
+                let kw = PyDict::new(py);
+                kw.set_item("projected", mode != engine::energy::HessianMode::Exact)?;
+                obj.call_method("hessian", (points(py, x)?,), Some(&kw))?
+            } else {
+                obj.call_method1("hessian", (points(py, x)?,))?
+            };
+            let (r, c, v): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) = h
+                .extract()
+                .map_err(|_| value_error("hessian(x): must return (rows, cols, values)"))?;
+            fn flat<'py>(
+                a: &Bound<'py, PyAny>,
+                what: &str,
+                dtype: &str,
+            ) -> PyResult<Bound<'py, PyAny>> {
+                as_array(a, what, dtype)?.call_method1("reshape", (-1i64,))
+            }
+            let rows: Vec<i64> = flat(&r, "hessian(x) rows", "int64")?
+                .extract::<PyReadonlyArray1<i64>>()?
+                .as_slice()?
+                .to_vec();
+            let cols: Vec<i64> = flat(&c, "hessian(x) cols", "int64")?
+                .extract::<PyReadonlyArray1<i64>>()?
+                .as_slice()?
+                .to_vec();
+            let values: Vec<f64> = flat(&v, "hessian(x) values", "float64")?
+                .extract::<PyReadonlyArray1<f64>>()?
+                .as_slice()?
+                .to_vec();
+            if rows.len() != cols.len() || rows.len() != values.len() {
+                return Err(value_error(format!(
+                    "hessian(x): rows, cols and values differ in length ({}, {}, {})",
+                    rows.len(),
+                    cols.len(),
+                    values.len()
+                )));
+            }
+            if let Some(k) = rows
+                .iter()
+                .chain(&cols)
+                .position(|&i| i < 0 || i as usize >= n)
+            {
+                let i = rows.iter().chain(&cols).nth(k).copied().unwrap_or(-1);
+                return Err(value_error(format!(
+                    "hessian(x): index {i} out of range for {n} coordinates"
+                )));
+            }
+            let mut pattern = self.pattern.lock().unwrap_or_else(|e| e.into_inner());
+            match &*pattern {
+                Some((pr, pc)) if *pr != rows || *pc != cols => return Err(value_error(
+                    "hessian(x): (rows, cols) changed between calls; the pattern must stay the \
+                         same for a topology",
+                )),
+                Some(_) => {}
+                None => *pattern = Some((rows.clone(), cols.clone())),
+            }
+            Ok(Some((rows, cols, values)))
+        });
+        if let Some((rows, cols, values)) = triplets {
+            for ((r, c), v) in rows.into_iter().zip(cols).zip(values) {
+                // Both triangles are given; the lower one is kept.
+                out.push(r as usize, c as usize, v);
+            }
+        }
+    }
+
+    fn begin_step(&mut self, _step: &engine::energy::StepContext) {
+        if let Ok(mut e) = self.error.lock() {
+            *e = None;
+        }
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.error
+            .lock()
+            .ok()
+            .and_then(|e| e.as_ref().map(|e| format!("{} raised {e}", self.name)))
+    }
+}
+
+/// Checks a Python energy's gradient and Hessian against central differences at `x` (`(n, 3)`):
+/// relative errors and whether both are below `tolerance`.
+#[pyfunction]
+#[pyo3(signature = (term, x, tolerance = 1e-6))]
+fn check_derivatives<'py>(
+    py: Python<'py>,
+    term: &Bound<'py, PyAny>,
+    x: &Bound<'py, PyAny>,
+    tolerance: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let e = PyEnergy::new(term)?;
+    let x = rows_f64(x, "x", 3)?;
+    let report = engine::derivative_check::check_energy(&e, &x);
+    if let Some(err) = e.error.lock().ok().and_then(|mut s| s.take()) {
+        return Err(err);
+    }
+    let r = report.map_err(value_error)?;
+    let d = PyDict::new(py);
+    d.set_item("gradient_error", r.gradient_error)?;
+    d.set_item("hessian_error", r.hessian_error)?;
+    d.set_item("projected_min_eigenvalue", r.projected_min_eigenvalue)?;
+    d.set_item("checked_dofs", r.checked_dofs)?;
+    d.set_item(
+        "ok",
+        r.gradient_error < tolerance && r.hessian_error < tolerance,
+    )?;
+    Ok(d)
+}
+
 /// A scene: nodes, energy terms, colliders, integrator and solver settings.
 #[pyclass(name = "Scene", module = "optistep")]
 #[derive(Clone)]
@@ -534,11 +798,36 @@ impl PyScene {
         self.scene.solver.hessian.name()
     }
 
-    /// A simulation of the scene, at its initial state.
-    fn simulation(&self) -> PyResult<PySimulation> {
+    /// A simulation of the scene at its initial state, with `energies` (objects with
+    /// `energy(x)`, `gradient(x)` and optionally `hessian(x)`) added to its own terms.
+    #[pyo3(signature = (energies = None))]
+    fn simulation(&self, energies: Option<Vec<Bound<'_, PyAny>>>) -> PyResult<PySimulation> {
+        // The scene's own checks (a rule that suits its contact, a free node).
         let sim = self.scene.simulation().map_err(value_error)?;
+        let Some(extra) = energies.filter(|e| !e.is_empty()) else {
+            return Ok(PySimulation {
+                sim: Mutex::new(sim),
+                errors: Vec::new(),
+            });
+        };
+        let mut set = self.scene.energy().map_err(value_error)?;
+        let mut errors = Vec::new();
+        for obj in &extra {
+            let term = PyEnergy::new(obj)?;
+            errors.push(term.error.clone());
+            set.push(term);
+        }
+        let sim = Simulation::new(
+            self.scene.system.clone(),
+            set,
+            self.scene.method,
+            self.scene.dt,
+            self.scene.solver.clone(),
+        )
+        .map_err(value_error)?;
         Ok(PySimulation {
             sim: Mutex::new(sim),
+            errors,
         })
     }
 
@@ -582,6 +871,8 @@ impl PyScene {
 struct PySimulation {
     // Behind a lock: Python objects may be shared between threads, a simulation steps in one.
     sim: Mutex<Simulation>,
+    /// where the Python energies among its terms keep their exceptions
+    errors: Vec<ErrorSlot>,
 }
 
 /// Every field of a step's statistics, times in milliseconds.
@@ -638,8 +929,15 @@ impl PySimulation {
         let this = slf.borrow();
         let mut guard = this.lock();
         let sim: &mut Simulation = &mut guard;
-        py.detach(move || sim.step())
-            .map_err(|e| PyRuntimeError::new_err(e.to_string()))
+        let result = py.detach(move || sim.step());
+        drop(guard);
+        result.map_err(|e| {
+            // A Python energy's own exception, as it was raised.
+            this.errors
+                .iter()
+                .find_map(|slot| slot.lock().ok().and_then(|mut s| s.take()))
+                .unwrap_or_else(|| PyRuntimeError::new_err(e.to_string()))
+        })
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Simulation> {
@@ -945,6 +1243,7 @@ fn optistep(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScene>()?;
     m.add_class::<PySimulation>()?;
     m.add_function(wrap_pyfunction!(scenes, m)?)?;
+    m.add_function(wrap_pyfunction!(check_derivatives, m)?)?;
     let py = m.py();
     let study = PyModule::new(py, "study")?;
     study.add_function(wrap_pyfunction!(work_precision, &study)?)?;

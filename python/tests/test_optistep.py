@@ -236,3 +236,147 @@ def test_an_order_study_fits_the_theoretical_orders():
         optistep.study.order(scene, methods=["sideways"])
     with pytest.raises(ValueError, match=r"^dts: "):
         optistep.study.order(scene, dts=[-0.01])
+
+
+class PySprings:
+    """k/2 (|x_a - x_b| - L)^2 for each spring, written in NumPy."""
+
+    def __init__(self, ends, k, rest):
+        self.ends, self.k, self.rest = np.asarray(ends), np.asarray(k), np.asarray(rest)
+
+    def _parts(self, x):
+        d = x[self.ends[:, 0]] - x[self.ends[:, 1]]
+        length = np.linalg.norm(d, axis=1)
+        return d, length
+
+    def energy(self, x):
+        _, length = self._parts(x)
+        return float(0.5 * np.sum(self.k * (length - self.rest) ** 2))
+
+    def gradient(self, x):
+        d, length = self._parts(x)
+        f = (self.k * (length - self.rest) / length)[:, None] * d
+        g = np.zeros_like(x)
+        np.add.at(g, self.ends[:, 0], f)
+        np.add.at(g, self.ends[:, 1], -f)
+        return g
+
+    def hessian(self, x):
+        d, length = self._parts(x)
+        u = d / length[:, None]
+        rows, cols, vals = [], [], []
+        for s, (a, b) in enumerate(self.ends):
+            t = self.k[s] * (1 - self.rest[s] / length[s])
+            block = self.k[s] * np.outer(u[s], u[s]) + t * (np.eye(3) - np.outer(u[s], u[s]))
+            for (p, q, sign) in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
+                for i in range(3):
+                    for j in range(3):
+                        rows.append(3 * p + i)
+                        cols.append(3 * q + j)
+                        vals.append(sign * block[i, j])
+        return np.array(rows), np.array(cols), np.array(vals)
+
+
+def chain_arrays(n=6):
+    x = np.array([[0.3 * i, 0.0, 0.0] for i in range(n)])
+    ends = np.array([[i, i + 1] for i in range(n - 1)])
+    fixed = np.zeros(n, dtype=bool)
+    fixed[0] = True
+    return x, np.full(n, 0.1), fixed, ends
+
+
+def test_a_python_spring_energy_reproduces_the_builtin_spring():
+    x, m, fixed, ends = chain_arrays()
+    k, rest = np.full(len(ends), 50.0), np.full(len(ends), 0.25)
+    builtin = optistep.Scene.from_arrays(x, m, fixed=fixed, springs=ends, stiffness=k, rest_length=rest,
+                                         steps=80, tolerance=1e-8)
+    bare = optistep.Scene.from_arrays(x, m, fixed=fixed, steps=80, tolerance=1e-8)
+    a = builtin.simulation()
+    b = bare.simulation(energies=[PySprings(ends, k, rest)])
+    for _ in range(80):
+        sa, sb = a.step(), b.step()
+        assert sa["newton_iterations"] == sb["newton_iterations"]
+        assert np.max(np.abs(a.positions - b.positions)) < 1e-12
+    assert abs(a.energy() - b.energy()) < 1e-12
+
+
+def test_check_derivatives_catches_a_wrong_gradient():
+    x, _, _, ends = chain_arrays()
+    good = PySprings(ends, np.full(len(ends), 50.0), np.full(len(ends), 0.25))
+    y = x + 0.05 * np.random.default_rng(1).standard_normal(x.shape)
+    r = optistep.check_derivatives(good, y)
+    assert r["ok"] and r["gradient_error"] < 1e-6 and r["hessian_error"] < 1e-6
+
+    class Wrong(PySprings):
+        def gradient(self, x):
+            return 0.5 * super().gradient(x)  # a dropped factor of two
+
+    r = optistep.check_derivatives(Wrong(ends, good.k, good.rest), y)
+    assert not r["ok"] and r["gradient_error"] > 0.1
+
+
+def test_an_exception_in_an_energy_reaches_the_caller_with_the_state_intact():
+    x, m, fixed, ends = chain_arrays()
+    springs = PySprings(ends, np.full(len(ends), 50.0), np.full(len(ends), 0.25))
+
+    class Boom(Exception):
+        pass
+
+    class Failing(PySprings):
+        calls = 0
+
+        def energy(self, x):
+            Failing.calls += 1
+            if Failing.calls > 20:
+                raise Boom("inside energy")
+            return super().energy(x)
+
+    sim = optistep.Scene.from_arrays(x, m, fixed=fixed).simulation(
+        energies=[Failing(ends, springs.k, springs.rest)]
+    )
+    with pytest.raises(Boom, match="inside energy"):
+        for _ in range(100):
+            before, taken = sim.positions.copy(), sim.steps_taken
+            sim.step()
+    assert sim.steps_taken == taken and np.array_equal(sim.positions, before)
+
+
+def test_a_hessian_whose_pattern_changes_is_refused():
+    x, m, fixed, ends = chain_arrays()
+
+    class Shifting(PySprings):
+        calls = 0
+
+        def hessian(self, x):
+            Shifting.calls += 1
+            r, c, v = super().hessian(x)
+            return (r, c, v) if Shifting.calls == 1 else (r[::-1], c[::-1], v[::-1])
+
+    sim = optistep.Scene.from_arrays(x, m, fixed=fixed).simulation(
+        energies=[Shifting(ends, np.full(len(ends), 50.0), np.full(len(ends), 0.25))]
+    )
+    with pytest.raises(ValueError, match=r"pattern must stay the same"):
+        sim.run(5)
+
+
+def test_without_a_hessian_finite_differences_stand_in_with_a_warning():
+    x, m, fixed, ends = chain_arrays(4)
+    k, rest = np.full(len(ends), 50.0), np.full(len(ends), 0.25)
+
+    class NoHessian:
+        def __init__(self):
+            self.s = PySprings(ends, k, rest)
+
+        def energy(self, x):
+            return self.s.energy(x)
+
+        def gradient(self, x):
+            return self.s.gradient(x)
+
+    with pytest.warns(UserWarning, match="finite-difference Hessian"):
+        sim = optistep.Scene.from_arrays(x, m, fixed=fixed, tolerance=1e-8).simulation(energies=[NoHessian()])
+    ref = optistep.Scene.from_arrays(x, m, fixed=fixed, springs=ends, stiffness=k, rest_length=rest,
+                                     tolerance=1e-8).simulation()
+    sim.run(20)
+    ref.run(20)
+    assert np.max(np.abs(sim.positions - ref.positions)) < 1e-6

@@ -226,6 +226,14 @@ pub trait Energy: Send + Sync {
         false
     }
 
+    /// Why the term's last evaluation failed, if it did: a term that calls out to other code (a
+    /// Python callback) cannot return an error from [`Energy::energy`], so it returns NaN and
+    /// reports here; the step then stops with this message instead of taking NaN for a step
+    /// that was too long. Cleared by the term at [`Energy::begin_step`]. Default: never fails.
+    fn failure(&self) -> Option<String> {
+        None
+    }
+
     /// Wall time the term spent finding and sweeping contact pairs (broad phase and CCD) since
     /// the last call; the step reports it as `contact_ms`, a part of assembly and line search.
     /// Default: none.
@@ -407,5 +415,9 @@ impl Energy for EnergySet {
 
     fn take_contact_time(&self) -> std::time::Duration {
         self.terms.iter().map(|t| t.take_contact_time()).sum()
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.terms.iter().find_map(|t| t.failure())
     }
 }

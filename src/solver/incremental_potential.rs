@@ -168,6 +168,10 @@ impl CostFunction for &IncrementalPotential<'_> {
 
     fn cost(&self, y: &Self::Param) -> Result<f64, Error> {
         let g = self.value(y.as_slice());
+        // A failed term stops the search rather than passing for an infinite cost.
+        if let Some(why) = self.energy.failure() {
+            return Err(Error::msg(why));
+        }
         Ok(if g.is_finite() { g } else { f64::INFINITY })
     }
 }
@@ -179,6 +183,9 @@ impl Gradient for &IncrementalPotential<'_> {
     fn gradient(&self, y: &Self::Param) -> Result<DVector<f64>, Error> {
         let mut g = DVector::zeros(y.len());
         self.gradient_into(y.as_slice(), g.as_mut_slice());
+        if let Some(why) = self.energy.failure() {
+            return Err(Error::msg(why));
+        }
         Ok(g)
     }
 }

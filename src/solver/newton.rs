@@ -483,6 +483,10 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         mut state: NewtonState,
     ) -> Result<(NewtonState, Option<KV>), Error> {
         let ip = inner(problem)?;
+        // A term that failed in the last iteration (or at the start) ends the solve.
+        if let Some(why) = ip.energy().failure() {
+            return Err(Error::msg(why));
+        }
         let y = state
             .take_param()
             .ok_or_else(|| ArgminError::PotentialBug {
