@@ -970,12 +970,13 @@ impl PySimulation {
         let py = slf.py();
         for k in 1..=steps {
             let stats = Self::advance(slf)?;
-            py.check_signals()?;
             if let Some(cb) = &callback {
                 if k % every == 0 {
                     cb.call1((stats_dict(py, &stats)?,))?;
                 }
             }
+            // Ctrl-C during the step is seen here, after the step and its callback.
+            py.check_signals()?;
         }
         Ok(())
     }
@@ -1238,6 +1239,137 @@ fn order<'py>(
     Ok((points, slopes))
 }
 
+/// Line searches × Hessian strategies on the first `steps` steps (default min(scene's, 20)) of
+/// each method (default the scene's), as `optistep study line-search` computes them. Returns
+/// the columns of its `line_search.csv` (one row per Newton iteration) and of its per-step
+/// table, as two dicts of arrays.
+#[pyfunction]
+#[pyo3(signature = (scene, methods = None, line_searches = None, hessians = None, steps = None))]
+#[allow(clippy::type_complexity)]
+fn line_search<'py>(
+    py: Python<'py>,
+    scene: &PyScene,
+    methods: Option<Vec<String>>,
+    line_searches: Option<Vec<String>>,
+    hessians: Option<Vec<String>>,
+    steps: Option<usize>,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    use engine::solver::{HessianStrategy, LineSearchKind};
+    let scene = &scene.scene;
+    let methods = match methods {
+        Some(m) => plan(scene, Some(m), "", None, None)?.methods,
+        None => vec![scene.method],
+    };
+    let line_searches = match line_searches {
+        Some(l) => l
+            .iter()
+            .map(|n| LineSearchKind::parse(n, "line_searches").map_err(value_error))
+            .collect::<PyResult<Vec<_>>>()?,
+        None => LineSearchKind::ALL.to_vec(),
+    };
+    let hessians = match hessians {
+        Some(l) => l
+            .iter()
+            .map(|n| HessianStrategy::parse(n, "hessians").map_err(value_error))
+            .collect::<PyResult<Vec<_>>>()?,
+        None => HessianStrategy::ALL.to_vec(),
+    };
+    let steps = steps.unwrap_or(scene.steps.min(20));
+    if steps == 0 {
+        return Err(value_error("steps: must be > 0, got 0"));
+    }
+    let runs: Vec<_> = py.detach(|| {
+        let build = |m, h, s: &_| scene.simulation_with(m, h, s);
+        methods
+            .iter()
+            .flat_map(|&m| {
+                engine::study::line_search(
+                    &build,
+                    m,
+                    scene.dt,
+                    steps,
+                    &scene.solver,
+                    &line_searches,
+                    &hessians,
+                )
+            })
+            .collect()
+    });
+    // Per iteration: elapsed time counts from the start of each run.
+    let (mut im, mut ils, mut ih) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut istep, mut iter) = (Vec::new(), Vec::new());
+    let (mut gn, mut sr, mut sl, mut en, mut el) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut sm, mut sls, mut sh, mut sstep) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut snewton, mut sfact, mut sevals, mut ssecs, mut scrit, mut sstatus) = (
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+    );
+    for r in &runs {
+        let mut t0 = 0.0;
+        for st in &r.steps {
+            for (i, h) in st.history.iter().enumerate() {
+                im.push(label(&r.method));
+                ils.push(r.line_search.name().to_string());
+                ih.push(r.hessian.name().to_string());
+                istep.push(st.step as i64);
+                iter.push(i as i64 + 1);
+                gn.push(h.gradient_norm);
+                sr.push(h.step_residual);
+                sl.push(h.step_length);
+                en.push(h.energy);
+                el.push(t0 + h.elapsed);
+            }
+            let secs = st.timings.total.as_secs_f64();
+            t0 += secs;
+            sm.push(label(&r.method));
+            sls.push(r.line_search.name().to_string());
+            sh.push(r.hessian.name().to_string());
+            sstep.push(st.step as i64);
+            snewton.push(st.newton_iterations as i64);
+            sfact.push(st.numeric_factorizations as i64);
+            sevals.push(st.ls_evaluations as i64);
+            ssecs.push(secs);
+            scrit.push(st.criterion.name().to_string());
+            sstatus.push(st.status.name().to_string());
+        }
+    }
+    let per_iteration = table(
+        py,
+        vec![
+            ("gradient_norm", gn),
+            ("step_residual", sr),
+            ("step_length", sl),
+            ("energy", en),
+            ("elapsed_s", el),
+        ],
+        vec![("step", istep), ("iteration", iter)],
+        vec![("method", im), ("line_search", ils), ("hessian", ih)],
+    )?;
+    let per_step = table(
+        py,
+        vec![("seconds", ssecs)],
+        vec![
+            ("step", sstep),
+            ("newton_iterations", snewton),
+            ("factorizations", sfact),
+            ("ls_evaluations", sevals),
+        ],
+        vec![
+            ("method", sm),
+            ("line_search", sls),
+            ("hessian", sh),
+            ("criterion", scrit),
+            ("status", sstatus),
+        ],
+    )?;
+    Ok((per_iteration, per_step))
+}
+
 #[pymodule]
 fn optistep(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScene>()?;
@@ -1248,6 +1380,7 @@ fn optistep(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let study = PyModule::new(py, "study")?;
     study.add_function(wrap_pyfunction!(work_precision, &study)?)?;
     study.add_function(wrap_pyfunction!(order, &study)?)?;
+    study.add_function(wrap_pyfunction!(line_search, &study)?)?;
     m.add_submodule(&study)?;
     // `import optistep.study` finds it too.
     py.import("sys")?

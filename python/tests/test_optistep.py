@@ -380,3 +380,52 @@ def test_without_a_hessian_finite_differences_stand_in_with_a_warning():
     sim.run(20)
     ref.run(20)
     assert np.max(np.abs(sim.positions - ref.positions)) < 1e-6
+
+
+def test_a_line_search_study_matches_the_cli_csvs_but_for_times():
+    import optistep.study
+
+    scene = optistep.Scene.load("cloth", resolution=6)
+    per_iter, per_step = optistep.study.line_search(
+        scene, line_searches=["robust-armijo", "backtracking"], hessians=["projected", "adaptive"], steps=4
+    )
+    with tempfile.TemporaryDirectory() as d:
+        subprocess.run(
+            [cli(), "study", "line-search", "cloth", "--resolution", "6", "--line-searches",
+             "robust-armijo,backtracking", "--hessians", "projected,adaptive", "--study-steps", "4",
+             "--out", d],
+            check=True, capture_output=True,
+        )
+        for got, name, timed in ((per_iter, "line_search.csv", "elapsed_s"),
+                                 (per_step, "line_search_steps.csv", "seconds")):
+            expected = read_csv(os.path.join(d, name))
+            assert set(got) == set(expected[0]), name
+            assert all(len(v) == len(expected) for v in got.values()), name
+            for k, e in enumerate(expected):
+                for column, text in e.items():
+                    if column == timed:
+                        continue
+                    value = got[column][k]
+                    if isinstance(value, str):
+                        assert value == text, (name, column)
+                    else:
+                        assert float(value) == float(text), (name, column)
+
+
+def test_ctrl_c_stops_a_run_between_steps_with_the_state_intact():
+    import signal
+    import threading
+
+    sim = optistep.Scene.load("cloth", resolution=12).simulation()
+    seen = []
+    timer = threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sim.run(100000, callback=lambda s: seen.append(s["step"]))
+    finally:
+        timer.cancel()
+    # Stopped between steps: the state is that of the last step taken, whose callback either
+    # ran or was the code the interrupt landed in.
+    assert 0 < sim.steps_taken < 100000 and sim.steps_taken - seen[-1] in (0, 1)
+    assert sim.time == pytest.approx(sim.steps_taken * optistep.Scene.load("cloth").dt, rel=1e-12)
