@@ -115,22 +115,32 @@ fn as_array<'py>(obj: &Bound<'py, PyAny>, name: &str, dtype: &str) -> PyResult<B
         .map_err(|e| value_error(format!("{name}: must be an array of {dtype}: {e}")))
 }
 
-/// Rows of `cols` numbers from an `(n, cols)` array.
-fn rows_f64(obj: &Bound<'_, PyAny>, name: &str, cols: usize) -> PyResult<Vec<f64>> {
-    let a = as_array(obj, name, "float64")?;
-    let a: PyReadonlyArray2<f64> = a.extract().map_err(|_| {
+/// The flat data of an `(n, cols)` array of `dtype` (`what` says what a row holds, for the
+/// error).
+fn rows<T: numpy::Element + Copy>(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    cols: usize,
+    dtype: &str,
+    what: &str,
+) -> PyResult<Vec<T>> {
+    let wrong = || {
         value_error(format!(
-            "{name}: must be an (n, {cols}) array, got {}",
+            "{name}: must be an (n, {cols}) array{what}, got {}",
             shape(obj)
         ))
-    })?;
+    };
+    let a = as_array(obj, name, dtype)?;
+    let a: PyReadonlyArray2<T> = a.extract().map_err(|_| wrong())?;
     if a.shape()[1] != cols {
-        return Err(value_error(format!(
-            "{name}: must be an (n, {cols}) array, got {}",
-            shape(obj)
-        )));
+        return Err(wrong());
     }
-    let v = a.as_slice()?.to_vec();
+    Ok(a.as_slice()?.to_vec())
+}
+
+/// Rows of `cols` finite numbers from an `(n, cols)` array.
+fn rows_f64(obj: &Bound<'_, PyAny>, name: &str, cols: usize) -> PyResult<Vec<f64>> {
+    let v: Vec<f64> = rows(obj, name, cols, "float64", "")?;
     if let Some(k) = v.iter().position(|c| !c.is_finite()) {
         return Err(value_error(format!(
             "{name}[{}]: must be finite, got {}",
@@ -148,21 +158,8 @@ fn rows_index(
     cols: usize,
     count: usize,
 ) -> PyResult<Vec<usize>> {
-    let a = as_array(obj, name, "int64")?;
-    let a: PyReadonlyArray2<i64> = a.extract().map_err(|_| {
-        value_error(format!(
-            "{name}: must be an (m, {cols}) array of node indices, got {}",
-            shape(obj)
-        ))
-    })?;
-    if a.shape()[1] != cols {
-        return Err(value_error(format!(
-            "{name}: must be an (m, {cols}) array of node indices, got {}",
-            shape(obj)
-        )));
-    }
-    a.as_slice()?
-        .iter()
+    let a: Vec<i64> = rows(obj, name, cols, "int64", " of node indices")?;
+    a.iter()
         .enumerate()
         .map(|(k, &i)| {
             if i < 0 || i as usize >= count {
