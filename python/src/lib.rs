@@ -174,6 +174,29 @@ fn rows_index(
         .collect()
 }
 
+/// The data of an `(n,)` array of `dtype` (`what` leads the error's description of it).
+fn column<T: numpy::Element + Copy>(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    n: usize,
+    dtype: &str,
+    what: &str,
+) -> PyResult<Vec<T>> {
+    let wrong = || {
+        value_error(format!(
+            "{name}: must be {what} ({n},) array, got {}",
+            shape(obj)
+        ))
+    };
+    let a = as_array(obj, name, dtype)?;
+    let a: PyReadonlyArray1<T> = a.extract().map_err(|_| wrong())?;
+    let v = a.as_slice()?.to_vec();
+    if v.len() != n {
+        return Err(wrong());
+    }
+    Ok(v)
+}
+
 /// One number per row: a scalar broadcast to `m`, or an `(m,)` array.
 fn per_row(
     obj: Option<&Bound<'_, PyAny>>,
@@ -189,21 +212,7 @@ fn per_row(
     if let Ok(x) = obj.extract::<f64>() {
         return Ok(vec![x; m]);
     }
-    let a = as_array(obj, name, "float64")?;
-    let a: PyReadonlyArray1<f64> = a.extract().map_err(|_| {
-        value_error(format!(
-            "{name}: must be a number or an ({m},) array, got {}",
-            shape(obj)
-        ))
-    })?;
-    let v = a.as_slice()?.to_vec();
-    if v.len() != m {
-        return Err(value_error(format!(
-            "{name}: must be a number or an ({m},) array, got {}",
-            shape(obj)
-        )));
-    }
-    Ok(v)
+    column(obj, name, m, "float64", "a number or an")
 }
 
 fn shape(obj: &Bound<'_, PyAny>) -> String {
@@ -559,23 +568,7 @@ impl PyScene {
         let m = per_row(Some(masses), "masses", n, None)?;
         let fixed: Vec<bool> = match fixed {
             None => vec![false; n],
-            Some(f) => {
-                let a = as_array(f, "fixed", "bool")?;
-                let a: PyReadonlyArray1<bool> = a.extract().map_err(|_| {
-                    value_error(format!(
-                        "fixed: must be an ({n},) bool array, got {}",
-                        shape(f)
-                    ))
-                })?;
-                let v = a.as_slice()?.to_vec();
-                if v.len() != n {
-                    return Err(value_error(format!(
-                        "fixed: must be an ({n},) bool array, got {}",
-                        shape(f)
-                    )));
-                }
-                v
-            }
+            Some(f) => column(f, "fixed", n, "bool", "a bool")?,
         };
         let v = match velocities {
             None => vec![0.0; 3 * n],
