@@ -84,7 +84,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!(
             "{:<14} {:>5} {:>6} {:>9.1} {:>10.1} {:>11.1} {:>12.3e} {:>12.3e} {:>7}",
             name,
-            scene.cloth.as_ref().map_or(0, |c| c.resolution),
+            // a [mesh] cloth has no resolution: "obj"
+            scene
+                .cloth
+                .as_ref()
+                .map_or("obj".to_string(), |c| c.resolution.to_string()),
             scene.steps,
             its as f64 / n,
             1e3 * wall / n,

@@ -16,6 +16,8 @@
 //! - [`solver`]: the minimiser and its statistics;
 //! - [`Simulation`]: all of it, one step at a time;
 //! - [`cloth`]: a generated cloth: vertices, springs, triangles and its rest shape;
+//! - [`surface`]: lumped masses, edges and hinge checks of any triangle mesh;
+//! - `obj` (feature `scene`): Wavefront OBJ surfaces, vertices in the file's order;
 //! - [`derivative_check`]: finite-difference checks for energy terms;
 //! - `scene` (feature `scene`): TOML scene files and the built-in scenes;
 //! - [`study`]: work–precision, order, line-search, tolerance and stability studies;
@@ -30,6 +32,8 @@ pub mod error;
 pub mod integrator;
 pub mod io;
 pub mod model;
+#[cfg(feature = "scene")]
+pub mod obj;
 #[cfg(feature = "plot")]
 pub mod plot;
 #[cfg(feature = "scene")]
@@ -37,6 +41,7 @@ pub mod scene;
 mod simulation;
 pub mod solver;
 pub mod study;
+pub mod surface;
 
 pub use error::{ModelError, StepError};
 pub use model::System;

@@ -704,6 +704,7 @@ impl PyScene {
             triangles: tris,
             rest_positions,
             cloth: None,
+            mesh: None,
             colliders: Vec::new(),
             contact: Default::default(),
             membrane,
@@ -999,6 +1000,32 @@ impl PySimulation {
     fn energy(&self) -> f64 {
         self.lock().total_energy()
     }
+}
+
+/// Masses lumped by area, `(n,)` kg: each vertex gets a third of `density · A_t` of every
+/// triangle it is on, areas measured at `positions` `(n, 3)` m; `triangles` `(t, 3)`,
+/// `density` kg/m². The masses `Scene.from_arrays` wants for a mesh from trimesh or meshio,
+/// and the ones a `[mesh]` scene lumps.
+#[pyfunction]
+fn lumped_masses<'py>(
+    py: Python<'py>,
+    positions: &Bound<'py, PyAny>,
+    triangles: &Bound<'py, PyAny>,
+    density: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let x = rows_f64(positions, "positions", 3)?;
+    let n = x.len() / 3;
+    let t: Vec<[usize; 3]> = rows_index(triangles, "triangles", 3, n)?
+        .chunks(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    if !(density.is_finite() && density > 0.0) {
+        return Err(value_error(format!(
+            "density: must be finite and > 0 kg/m², got {density}"
+        )));
+    }
+    let m = engine::surface::lumped_masses(&t, &x, density);
+    Ok(PyArray1::from_slice(py, &m))
 }
 
 /// The built-in scenes: `(name, description)` pairs.
@@ -1366,6 +1393,7 @@ fn optistep(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySimulation>()?;
     m.add_function(wrap_pyfunction!(scenes, m)?)?;
     m.add_function(wrap_pyfunction!(check_derivatives, m)?)?;
+    m.add_function(wrap_pyfunction!(lumped_masses, m)?)?;
     let py = m.py();
     let study = PyModule::new(py, "study")?;
     study.add_function(wrap_pyfunction!(work_precision, &study)?)?;

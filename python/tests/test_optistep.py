@@ -429,3 +429,61 @@ def test_ctrl_c_stops_a_run_between_steps_with_the_state_intact():
     # ran or was the code the interrupt landed in.
     assert 0 < sim.steps_taken < 100000 and sim.steps_taken - seen[-1] in (0, 1)
     assert sim.time == pytest.approx(sim.steps_taken * optistep.Scene.load("cloth").dt, rel=1e-12)
+
+
+SQUARE_OBJ = "v 0 0 0\nv 1 0 0\nv 1 0 1\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3 4/4\n"
+MESH_SCENE = """
+gravity = [0.0, -9.81, 0.0]
+[integrator]
+steps = 3
+[mesh]
+file = "square.obj"
+origin = [0.0, 1.0, 0.0]
+uv_scale = 0.5
+area_density = 0.3
+youngs_modulus = 1e4
+bending_stiffness = 1e-5
+pinned = [0]
+"""
+
+
+def test_a_mesh_scene_reads_its_obj_beside_the_scene_file(tmp_path, monkeypatch):
+    (tmp_path / "square.obj").write_text(SQUARE_OBJ)
+    (tmp_path / "mesh.toml").write_text(MESH_SCENE)
+    monkeypatch.chdir("/")
+    scene = optistep.Scene.load(str(tmp_path / "mesh.toml"))
+    np.testing.assert_array_equal(
+        scene.positions, [[0, 1, 0], [1, 1, 0], [1, 1, 1], [0, 1, 1]])
+    np.testing.assert_array_equal(scene.triangles, [[0, 1, 2], [0, 2, 3]])
+    # Lumped from the UV layout (0.5 m square), not the 1 m positions.
+    assert scene.masses.sum() == pytest.approx(0.3 * 0.25, rel=1e-14)
+    np.testing.assert_allclose(
+        scene.masses, optistep.lumped_masses(
+            [[0, 0, 0], [0.5, 0, 0], [0.5, 0.5, 0], [0, 0.5, 0]],
+            scene.triangles, 0.3), rtol=1e-14)
+    sim = scene.simulation()
+    sim.run(3)
+    assert sim.time == pytest.approx(0.03)
+    # The stretched square contracts towards its half-size layout.
+    assert np.ptp(sim.positions[:, 0]) < 1.0
+    # As text, the file is found from the working directory.
+    monkeypatch.chdir(tmp_path)
+    again = optistep.Scene.from_toml(MESH_SCENE)
+    np.testing.assert_array_equal(again.masses, scene.masses)
+
+
+def test_a_bad_mesh_raises_value_error_naming_file_and_element(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "square.obj").write_text(SQUARE_OBJ.replace("f 1/1 2/2 3/3 4/4", "f 1/1 2/2 7/3"))
+    with pytest.raises(ValueError, match=r"^mesh.file: square.obj: face 0 \(line 9\) refers to vertex 7"):
+        optistep.Scene.from_toml(MESH_SCENE)
+    with pytest.raises(ValueError, match="mesh.file: cannot read"):
+        optistep.Scene.from_toml(MESH_SCENE.replace("square.obj", "none.obj"))
+    with pytest.raises(ValueError, match="density: must be finite and > 0"):
+        optistep.lumped_masses([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], -1.0)
+
+
+def test_the_builtin_mesh_scene_loads_from_python():
+    scene = optistep.Scene.load("tablecloth")
+    assert scene.positions.shape == (469, 3)
+    assert scene.triangles.shape == (864, 3)

@@ -119,6 +119,7 @@ impl Scene {
         let mut s = self.clone();
         s.name.clear();
         s.description.clear();
+        s.mesh = None;
         (s.method, s.dt, s.steps) = (Method::BackwardEuler, 0.0, 0);
         fnv1a(format!("{s:?}").as_bytes())
     }

@@ -1,7 +1,7 @@
 //! The built-in scenes, compiled into the binary.
 
 /// The built-in scenes: `(name, TOML source)`.
-pub const BUILTIN: [(&str, &str); 12] = [
+pub const BUILTIN: [(&str, &str); 13] = [
     ("cloth", include_str!("../../scenes/cloth.toml")),
     ("chain", include_str!("../../scenes/chain.toml")),
     (
@@ -32,13 +32,20 @@ pub const BUILTIN: [(&str, &str); 12] = [
     ("bench-cloth", include_str!("../../scenes/bench-cloth.toml")),
     ("cloth-pile", include_str!("../../scenes/cloth-pile.toml")),
     ("drape", include_str!("../../scenes/drape.toml")),
+    ("tablecloth", include_str!("../../scenes/tablecloth.toml")),
 ];
 
 /// The files the built-in scenes name, by name: `(name, contents)`.
-pub(crate) const FILES: [(&str, &[u8]); 1] = [(
-    "mannequin.obj",
-    include_bytes!("../../scenes/mannequin.obj"),
-)];
+pub(crate) const FILES: [(&str, &[u8]); 2] = [
+    (
+        "mannequin.obj",
+        include_bytes!("../../scenes/mannequin.obj"),
+    ),
+    (
+        "tablecloth.obj",
+        include_bytes!("../../scenes/tablecloth.obj"),
+    ),
+];
 
 /// The TOML source of a built-in scene.
 pub fn builtin(name: &str) -> Option<&'static str> {

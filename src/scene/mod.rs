@@ -12,11 +12,13 @@
 mod build;
 mod builtin;
 mod error;
+mod mesh;
 mod schema;
 mod validate;
 
 pub use builtin::{builtin, BUILTIN};
 pub use error::SceneError;
+pub use mesh::DEFAULT_AREA_DENSITY;
 pub use schema::{IntegratorKeys, SolverKeys};
 
 use crate::cloth::ClothSpec;
@@ -56,6 +58,9 @@ pub struct Scene {
     pub rest_positions: Vec<f64>,
     /// the cloth generator, if the scene uses one
     pub cloth: Option<ClothSpec>,
+    /// the OBJ file a `[mesh]` cloth was read from, as the scene names it (for messages: the
+    /// fingerprint ignores it and hashes what was read)
+    pub mesh: Option<String>,
     /// colliders
     pub colliders: Vec<Collider>,
     /// the barrier's range and friction's stick velocity

@@ -28,6 +28,7 @@ pub(crate) struct RawScene {
     nodes: Option<Vec<RawNode>>,
     springs: Option<Vec<RawSpring>>,
     cloth: Option<RawCloth>,
+    mesh: Option<super::mesh::RawMesh>,
     contact: Option<RawContact>,
     colliders: Option<Vec<RawCollider>>,
     damping: Option<RawDamping>,
@@ -73,7 +74,7 @@ pub(crate) enum Files<'a> {
 }
 
 impl Files<'_> {
-    fn read(&self, name: &str) -> Result<Vec<u8>, String> {
+    pub(crate) fn read(&self, name: &str) -> Result<Vec<u8>, String> {
         match self {
             Files::Dir(dir) => {
                 let path = dir.join(name);
@@ -195,6 +196,49 @@ struct RawCloth {
     spin: Option<f64>,
 }
 
+/// `[cloth]`'s and `[mesh]`'s membrane keys: a membrane if `youngs_modulus` is non-zero.
+fn membrane_material(
+    table: &str,
+    youngs_modulus: Option<f64>,
+    poisson_ratio: Option<f64>,
+    thickness: Option<f64>,
+) -> Result<Option<MembraneMaterial>, SceneError> {
+    let Some(y) = youngs_modulus.filter(|y| *y != 0.0) else {
+        return Ok(None);
+    };
+    let material = MembraneMaterial {
+        youngs_modulus: y,
+        poisson_ratio: poisson_ratio.unwrap_or(0.3),
+        thickness: thickness.unwrap_or(1e-3),
+    };
+    material.validate().map_err(|e| in_table(e, table))?;
+    Ok(Some(material))
+}
+
+/// `bending_model`: a hinge model, or `None` for bending springs (which only `[cloth]`'s grid
+/// has, and are its default).
+fn hinge_model(
+    table: &str,
+    name: Option<&str>,
+    springs: bool,
+) -> Result<Option<BendingModel>, SceneError> {
+    let key = format!("{table}.bending_model");
+    match name {
+        Some("dihedral") => Ok(Some(BendingModel::Dihedral)),
+        Some("quadratic") => Ok(Some(BendingModel::Quadratic)),
+        None | Some("springs") if springs => Ok(None),
+        None => Ok(None),
+        Some(m) => {
+            let known: &[&str] = if springs {
+                &["springs", "dihedral", "quadratic"]
+            } else {
+                &["dihedral", "quadratic"]
+            };
+            Err(crate::error::unknown_name(&key, "bending model", m, known).into())
+        }
+    }
+}
+
 /// A count the schema holds as an integer: negative values cannot be one.
 fn count(name: &str, v: i64) -> Result<usize, SceneError> {
     usize::try_from(v).map_err(|_| field(name, format!("must be > 0, got {v}")))
@@ -212,63 +256,55 @@ impl RawScene {
 
         let mut membrane = None;
         let mut bending = None;
-        let (system, springs, triangles, rest_positions, cloth) = match (self.cloth, self.nodes) {
-            (Some(_), Some(_)) => {
-                return Err(field(
-                    "cloth",
-                    "a scene has either [cloth] or [[nodes]], not both",
-                ))
-            }
-            (None, None) => {
+        let mut mesh_file = None;
+        let tables = [
+            ("[cloth]", self.cloth.is_some()),
+            ("[mesh]", self.mesh.is_some()),
+            ("[[nodes]]", self.nodes.is_some()),
+        ];
+        let given: Vec<&str> = tables.iter().filter(|t| t.1).map(|t| t.0).collect();
+        if given.len() > 1 {
+            let key = if self.mesh.is_some() { "mesh" } else { "cloth" };
+            return Err(field(
+                key,
+                format!(
+                    "a scene has one of [cloth], [mesh] or [[nodes]], not {}",
+                    given.join(" and ")
+                ),
+            ));
+        }
+        if self.springs.is_some() && self.nodes.is_none() && !given.is_empty() {
+            return Err(field(
+                "springs",
+                format!(
+                    "[[springs]] need [[nodes]]; a {} makes its own springs",
+                    given[0]
+                ),
+            ));
+        }
+        let (system, springs, triangles, rest_positions, cloth) = match (
+            self.cloth, self.mesh, self.nodes,
+        ) {
+            (None, None, None) => {
                 return Err(field(
                     "nodes",
-                    "the scene has no nodes (add [[nodes]] or a [cloth] table)",
+                    "the scene has no nodes (add [[nodes]], a [cloth] or a [mesh] table)",
                 ))
             }
-            (Some(c), None) => {
-                if self.springs.is_some() {
-                    return Err(field(
-                        "springs",
-                        "[[springs]] need [[nodes]]; a [cloth] makes its own springs",
-                    ));
-                }
-                if let Some(y) = c.youngs_modulus.filter(|y| *y != 0.0) {
-                    let material = MembraneMaterial {
-                        youngs_modulus: y,
-                        poisson_ratio: c.poisson_ratio.unwrap_or(0.3),
-                        thickness: c.thickness.unwrap_or(1e-3),
-                    };
-                    material.validate().map_err(|e| in_table(e, "cloth"))?;
-                    membrane = Some(material);
-                }
-                let model = c.bending_model.clone();
+            (Some(c), _, _) => {
+                membrane =
+                    membrane_material("cloth", c.youngs_modulus, c.poisson_ratio, c.thickness)?;
+                let model = hinge_model("cloth", c.bending_model.as_deref(), true)?;
                 let mut spec = c.into_spec()?;
                 spec.validate()?;
-                match model.as_deref() {
-                    None | Some("springs") => {}
-                    Some(m @ ("dihedral" | "quadratic")) => {
-                        let model = if m == "dihedral" {
-                            BendingModel::Dihedral
-                        } else {
-                            BendingModel::Quadratic
-                        };
-                        if spec.bending > 0.0 {
-                            bending = Some(Bending {
-                                model,
-                                stiffness: spec.bending,
-                            });
-                        }
-                        spec.bending = 0.0;
+                if let Some(model) = model {
+                    if spec.bending > 0.0 {
+                        bending = Some(Bending {
+                            model,
+                            stiffness: spec.bending,
+                        });
                     }
-                    Some(m) => {
-                        return Err(crate::error::unknown_name(
-                            "cloth.bending_model",
-                            "bending model",
-                            m,
-                            &["springs", "dihedral", "quadratic"],
-                        )
-                        .into())
-                    }
+                    spec.bending = 0.0;
                 }
                 let cloth = spec.build()?;
                 (
@@ -279,7 +315,41 @@ impl RawScene {
                     Some(spec),
                 )
             }
-            (None, Some(nodes)) => {
+            (None, Some(m), _) => {
+                membrane =
+                    membrane_material("mesh", m.youngs_modulus, m.poisson_ratio, m.thickness)?;
+                let model = hinge_model("mesh", m.bending_model.as_deref(), false)?
+                    .unwrap_or(BendingModel::Dihedral);
+                let k = m.bending_stiffness.unwrap_or(0.0);
+                if !(k.is_finite() && k >= 0.0) {
+                    return Err(field(
+                        "mesh.bending_stiffness",
+                        format!("must be finite and >= 0 J, got {k}"),
+                    ));
+                }
+                if k > 0.0 {
+                    bending = Some(Bending {
+                        model,
+                        stiffness: k,
+                    });
+                }
+                if membrane.is_none() && m.edge_stiffness.unwrap_or(0.0) == 0.0 {
+                    return Err(field(
+                        "mesh",
+                        "nothing resists stretching: give youngs_modulus (a membrane) or edge_stiffness (springs on the edges)",
+                    ));
+                }
+                let cloth = m.to_cloth(files, bending.is_some())?;
+                mesh_file = Some(m.file.clone());
+                (
+                    cloth.system,
+                    cloth.springs,
+                    cloth.triangles,
+                    cloth.rest,
+                    None,
+                )
+            }
+            (None, None, Some(nodes)) => {
                 let mut system = System::new();
                 for n in &nodes {
                     system.add_node(
@@ -352,6 +422,7 @@ impl RawScene {
             triangles,
             rest_positions,
             cloth,
+            mesh: mesh_file,
             colliders,
             contact,
             membrane,

@@ -30,7 +30,12 @@ impl Scene {
         for (i, c) in self.colliders.iter().enumerate() {
             c.validate(i)?;
         }
-        check_outside(&self.system, &self.colliders, self.cloth.is_some())?;
+        let what = |node: usize| match (&self.mesh, &self.cloth) {
+            (Some(file), _) => format!("vertex {node} of {file}"),
+            (None, Some(_)) => format!("cloth vertex {node}"),
+            (None, None) => format!("nodes[{node}]"),
+        };
+        check_outside(&self.system, &self.colliders, what)?;
         self.check_surface()
     }
 
@@ -119,7 +124,11 @@ impl Scene {
 }
 
 /// Every free node must start strictly outside every collider.
-fn check_outside(system: &System, colliders: &[Collider], cloth: bool) -> Result<(), SceneError> {
+fn check_outside(
+    system: &System,
+    colliders: &[Collider],
+    what: impl Fn(usize) -> String,
+) -> Result<(), SceneError> {
     for (j, c) in colliders.iter().enumerate() {
         let inside = system
             .free_nodes()
@@ -127,14 +136,12 @@ fn check_outside(system: &System, colliders: &[Collider], cloth: bool) -> Result
             .map(|i| (i, c.signed_distance(&system.position(i), 0.0)))
             .find(|(_, d)| d.is_nan() || *d <= 0.0);
         if let Some((node, d)) = inside {
-            let what = if cloth {
-                format!("cloth vertex {node}")
-            } else {
-                format!("nodes[{node}]")
-            };
             return Err(field(
                 format!("colliders[{j}]"),
-                format!("{what} starts inside or on the collider (signed distance {d:e} m)"),
+                format!(
+                    "{} starts inside or on the collider (signed distance {d:e} m)",
+                    what(node)
+                ),
             ));
         }
     }

@@ -137,39 +137,14 @@ impl TriangleMesh {
         &self.triangles
     }
 
-    /// Reads a Wavefront OBJ (faces triangulated, every object merged into one mesh; normals,
-    /// texture coordinates and materials ignored) from its bytes.
+    /// Reads a Wavefront OBJ ([`ObjSurface`](crate::obj::ObjSurface): faces triangulated,
+    /// every object one mesh, vertices in the file's order; texture coordinates, normals and
+    /// materials ignored) from its bytes.
     #[cfg(feature = "scene")]
     pub fn from_obj(name: impl Into<String>, bytes: &[u8]) -> Result<Self, MeshError> {
         let name = name.into();
-        let options = tobj::LoadOptions {
-            triangulate: true,
-            ignore_points: true,
-            ignore_lines: true,
-            ..Default::default()
-        };
-        let mut reader = std::io::BufReader::new(bytes);
-        let (models, _) = tobj::load_obj_buf(&mut reader, &options, |_| {
-            Err(tobj::LoadError::OpenFileFailed)
-        })
-        .map_err(|e| MeshError::File(name.clone(), format!("not a readable OBJ file ({e})")))?;
-        let (mut vertices, mut triangles) = (Vec::new(), Vec::new());
-        for m in models {
-            let base = vertices.len();
-            let p = &m.mesh.positions;
-            vertices.extend(
-                p.chunks_exact(3)
-                    .map(|c| [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]),
-            );
-            triangles.extend(m.mesh.indices.chunks_exact(3).map(|t| {
-                [
-                    base + t[0] as usize,
-                    base + t[1] as usize,
-                    base + t[2] as usize,
-                ]
-            }));
-        }
-        Self::new(name, vertices, triangles)
+        let surface = crate::obj::ObjSurface::read(&name, bytes)?;
+        Self::new(name, surface.vertices, surface.triangles)
     }
 
     /// Whether every edge is shared by exactly two triangles, with opposite orientations (a
