@@ -248,6 +248,70 @@ pub fn write_csv(path: &Path, header: &[&str], rows: &[Vec<String>]) -> io::Resu
     f.commit()
 }
 
+/// Reads CSV written by [`write_csv`]: fields separated by commas, a field quoted by
+/// [`csv_field`]'s rule (`"…"`, a quote inside doubled, commas and newlines allowed) read back
+/// as written. Every record must have as many fields as the first; the error names the line.
+///
+/// ```
+/// use optistep::io::parse_csv;
+/// let t = parse_csv("a,b\n1,\"x, \"\"y\"\"\"\n").unwrap();
+/// assert_eq!(t, vec![vec!["a", "b"], vec!["1", "x, \"y\""]]);
+/// ```
+pub fn parse_csv(text: &str) -> Result<Vec<Vec<String>>, String> {
+    let (mut records, mut record, mut field) = (Vec::new(), Vec::new(), String::new());
+    let (mut quoted, mut line, mut start_line) = (false, 1usize, 1usize);
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (quoted, c) {
+            (true, '"') if chars.peek() == Some(&'"') => {
+                chars.next();
+                field.push('"');
+            }
+            (true, '"') => quoted = false,
+            (false, '"') if field.is_empty() => quoted = true,
+            (false, ',') => record.push(std::mem::take(&mut field)),
+            (false, '\n') => {
+                record.push(std::mem::take(&mut field));
+                records.push(std::mem::take(&mut record));
+                line += 1;
+                start_line = line;
+            }
+            (false, '\r') if chars.peek() == Some(&'\n') => {}
+            (_, c) => {
+                if c == '\n' {
+                    line += 1;
+                }
+                field.push(c);
+            }
+        }
+    }
+    if quoted {
+        return Err(format!("line {start_line}: a quoted field is not closed"));
+    }
+    if !field.is_empty() || !record.is_empty() {
+        record.push(field);
+        records.push(record);
+    }
+    if let Some(width) = records.first().map(Vec::len) {
+        if let Some(k) = records.iter().position(|r| r.len() != width) {
+            return Err(format!(
+                "line {}: {} fields, the header has {width}",
+                k + 1,
+                records[k].len()
+            ));
+        }
+    }
+    Ok(records)
+}
+
+/// FNV-1a (64 bits) of `bytes`: the content hash of fingerprints and cache keys — stable
+/// across runs, platforms and versions, unlike `std`'s hasher.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
 /// Writes one CSV row of fields, quoting each by [`csv_field`].
 pub fn write_csv_row<'a>(
     w: &mut impl Write,

@@ -427,7 +427,7 @@ fn study_commands_write_csv_and_plots() {
         assert!(out.join(f).exists(), "{f}");
     }
     let csv = std::fs::read_to_string(out.join("order.csv")).unwrap();
-    assert_eq!(csv.lines().next(), Some("method,dt,error_final"));
+    assert_eq!(csv.lines().next(), Some("method,dt,error_final,host"));
     // Second run: the reference comes from the cache.
     let o = optistep(&[
         "study",
@@ -451,7 +451,7 @@ fn study_commands_write_csv_and_plots() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let csv = std::fs::read_to_string(out.join("work_precision.csv")).unwrap();
-    assert_eq!(csv.lines().next(), Some("method,dt,tolerance,line_search,error_final,error_l2,error_linf,seconds,newton_iterations,ls_evaluations,status"));
+    assert_eq!(csv.lines().next(), Some("method,dt,tolerance,line_search,error_final,error_l2,error_linf,seconds,newton_iterations,ls_evaluations,status,host"));
     assert_eq!(csv.lines().count(), 1 + 2 * 4);
     assert!(out.join("work_precision.png").exists() && out.join("work_precision.svg").exists());
     assert_clear_error(
@@ -461,6 +461,149 @@ fn study_commands_write_csv_and_plots() {
     assert_clear_error(
         &optistep(&["study", "order", "smooth-chain", "--dts", "0.03"]),
         "does not divide",
+    );
+}
+
+/// The rows of a CSV file, header first, each field as written.
+fn table(path: &Path) -> Vec<Vec<String>> {
+    optistep::io::parse_csv(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Runs `args` with `--shard i/3` for i = 1, 2, 3 and merges the shards.
+fn three_shards_merged(args: &[&str], shards: &Path) {
+    for i in 1..=3 {
+        let shard = format!("{i}/3");
+        let mut a = args.to_vec();
+        a.extend(["--out", shards.to_str().unwrap(), "--shard", &shard]);
+        let o = optistep(&a);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = optistep(&["study", "merge", shards.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// A study split three ways and merged gives the one-machine table and figure: the stability
+/// suite (nothing timed) to the byte, the work-precision study in every column but `seconds`,
+/// with the reference computed once for all shards in a shared cache.
+#[test]
+fn three_shards_merged_equal_the_unsharded_study() {
+    let d = dir("shards");
+    let stability = [
+        "study",
+        "stability",
+        "--methods",
+        "backward-euler,trapezoid,bdf2",
+    ];
+    let one = d.join("stability-one");
+    let o = optistep(&[&stability[..], &["--out", one.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let shards = d.join("stability-shards");
+    three_shards_merged(&[&stability[..], &["--jobs", "2"]].concat(), &shards);
+    for f in ["stability.csv", "stability.svg"] {
+        assert!(
+            std::fs::read_to_string(one.join(f)).unwrap()
+                == std::fs::read_to_string(shards.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    let cache = d.join("cache");
+    let wp = [
+        "study",
+        "work-precision",
+        "smooth-chain",
+        "--methods",
+        "backward-euler,implicit-midpoint",
+        "--dts",
+        "0.02,0.01",
+        "--t-end",
+        "0.4",
+        "--repeats",
+        "1",
+        "--reference-cache",
+        cache.to_str().unwrap(),
+    ];
+    let one = d.join("wp-one");
+    let o = optistep(&[&wp[..], &["--out", one.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let shards = d.join("wp-shards");
+    three_shards_merged(&wp, &shards);
+    let (a, b) = (
+        table(&one.join("work_precision.csv")),
+        table(&shards.join("work_precision.csv")),
+    );
+    assert_eq!(a.len(), 1 + 4);
+    let seconds = a[0].iter().position(|h| h == "seconds").unwrap();
+    for (ra, rb) in a.iter().zip(&b) {
+        for (c, (x, y)) in ra.iter().zip(rb).enumerate() {
+            if c != seconds {
+                assert_eq!(x, y, "column {}", a[0][c]);
+            }
+        }
+    }
+    // One reference for the five runs.
+    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 1);
+    assert!(shards.join("work_precision.png").exists());
+
+    // Merging refuses what does not belong together, naming it.
+    let order = d.join("order-shards");
+    let o = optistep(&[
+        "study",
+        "order",
+        "smooth-chain",
+        "--dts",
+        "0.02,0.01",
+        "--t-end",
+        "0.4",
+        "--out",
+        order.to_str().unwrap(),
+        "--shard",
+        "1/3",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let merge = |dirs: &[&Path]| {
+        let mut a = vec!["study", "merge"];
+        a.extend(dirs.iter().map(|p| p.to_str().unwrap()));
+        optistep(&a)
+    };
+    assert_clear_error(
+        &merge(&[&shards, &order]),
+        "shards of different studies cannot be merged",
+    );
+    assert_clear_error(&merge(&[&order]), "shard 2/3 is missing");
+    let other = d.join("wp-other");
+    let o = optistep(
+        &[
+            &wp[..7],
+            &[
+                "--t-end",
+                "0.2",
+                "--repeats",
+                "1",
+                "--out",
+                other.to_str().unwrap(),
+                "--shard",
+                "2/3",
+            ],
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::remove_file(shards.join("work_precision.shard-2-of-3.csv")).unwrap();
+    assert_clear_error(
+        &merge(&[&shards, &other]),
+        "shards of different work-precision studies",
+    );
+    assert_clear_error(
+        &optistep(&["study", "order", "smooth-chain", "--shard", "4/3"]),
+        "--shard: expected i/n with 1 <= i <= n, got `4/3`",
+    );
+    assert_clear_error(
+        &optistep(&["study", "line-search", "smooth-chain", "--shard", "1/2"]),
+        "--shard: line-search compares the run times of its variants",
+    );
+    assert_clear_error(
+        &optistep(&["study", "line-search", "smooth-chain", "--jobs", "2"]),
+        "--jobs: line-search compares the run times",
     );
 }
 

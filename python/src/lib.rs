@@ -1197,6 +1197,7 @@ fn work_precision<'py>(
                 "status",
                 rows.iter().map(|w| w.status.to_string()).collect(),
             ),
+            ("host", vec![engine::study::host_name(); rows.len()]),
         ],
     )
 }
@@ -1239,7 +1240,10 @@ fn order<'py>(
             ("error_final", rows.iter().map(|o| o.error_final).collect()),
         ],
         vec![],
-        vec![("method", rows.iter().map(|o| label(&o.method)).collect())],
+        vec![
+            ("method", rows.iter().map(|o| label(&o.method)).collect()),
+            ("host", vec![engine::study::host_name(); rows.len()]),
+        ],
     )?;
     let slopes = table(
         py,
@@ -1254,6 +1258,98 @@ fn order<'py>(
         vec![("method", fits.iter().map(|f| label(&f.method)).collect())],
     )?;
     Ok((points, slopes))
+}
+
+/// Distance from the fully converged solution of the same rule (tolerance 1e-11 m/s) as the
+/// Newton tolerance sweeps 1e-1 … 1e-9 m/s and, with no tolerance, the iteration cap 1, 2, 3,
+/// 5, 8 — at the scene's `h` to `t_end` (default: its first 60 steps), for each method
+/// (default the scene's), as `optistep study tolerance` computes it. Returns the columns of its
+/// `tolerance.csv` as arrays (`tolerance` NaN for the capped rows, which the CSV leaves empty).
+#[pyfunction]
+#[pyo3(signature = (scene, methods = None, t_end = None, repeats = 1))]
+fn tolerance<'py>(
+    py: Python<'py>,
+    scene: &PyScene,
+    methods: Option<Vec<String>>,
+    t_end: Option<f64>,
+    repeats: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    use engine::study::{self, defaults};
+    let scene = &scene.scene;
+    let t_end = t_end.unwrap_or_else(|| defaults::tolerance_t_end(scene.dt, scene.steps));
+    let methods = match methods {
+        Some(m) => plan(scene, Some(m), "", Some(vec![scene.dt]), Some(t_end))?.methods,
+        None => {
+            if !(t_end.is_finite() && t_end > 0.0) {
+                return Err(value_error(format!(
+                    "t_end: must be finite and > 0 s, got {t_end}"
+                )));
+            }
+            vec![scene.method]
+        }
+    };
+    if repeats == 0 {
+        return Err(value_error("repeats: must be > 0, got 0"));
+    }
+    let tolerances = defaults::tolerances();
+    let rows = py
+        .detach(|| {
+            let build = |m, h, s: &_| scene.simulation_with(m, h, s);
+            methods
+                .iter()
+                .map(|&m| {
+                    study::tolerance(
+                        &build,
+                        m,
+                        scene.dt,
+                        &scene.solver,
+                        t_end,
+                        &tolerances,
+                        &defaults::ITERATION_CAPS,
+                        repeats,
+                    )
+                    .map(|(rows, _)| rows.into_iter().map(move |r| (m, r)))
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map(|v| v.into_iter().flatten().collect::<Vec<_>>())
+        })
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    table(
+        py,
+        vec![
+            ("dt", vec![scene.dt; rows.len()]),
+            (
+                "tolerance",
+                rows.iter()
+                    .map(|(_, r)| r.tolerance.unwrap_or(f64::NAN))
+                    .collect(),
+            ),
+            (
+                "error_final",
+                rows.iter().map(|(_, r)| r.error_final).collect(),
+            ),
+            ("seconds", rows.iter().map(|(_, r)| r.seconds).collect()),
+        ],
+        vec![
+            (
+                "max_iterations",
+                rows.iter().map(|(_, r)| r.max_iterations as i64).collect(),
+            ),
+            (
+                "newton_iterations",
+                rows.iter()
+                    .map(|(_, r)| r.newton_iterations as i64)
+                    .collect(),
+            ),
+        ],
+        vec![
+            ("method", rows.iter().map(|(m, _)| label(m)).collect()),
+            (
+                "status",
+                rows.iter().map(|(_, r)| r.status.to_string()).collect(),
+            ),
+        ],
+    )
 }
 
 /// Line searches × Hessian strategies on the first `steps` steps (default min(scene's, 20)) of
@@ -1399,6 +1495,7 @@ fn optistep(m: &Bound<'_, PyModule>) -> PyResult<()> {
     study.add_function(wrap_pyfunction!(work_precision, &study)?)?;
     study.add_function(wrap_pyfunction!(order, &study)?)?;
     study.add_function(wrap_pyfunction!(line_search, &study)?)?;
+    study.add_function(wrap_pyfunction!(tolerance, &study)?)?;
     m.add_submodule(&study)?;
     // `import optistep.study` finds it too.
     py.import("sys")?

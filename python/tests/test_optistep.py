@@ -216,7 +216,7 @@ def test_a_work_precision_study_matches_the_cli_csv_but_for_seconds():
         for column, text in e.items():
             if column == "seconds":
                 assert rows[column][k] > 0
-            elif column in ("method", "line_search", "status"):
+            elif column in ("method", "line_search", "status", "host"):
                 assert rows[column][k] == text, column
             else:
                 assert float(rows[column][k]) == float(text), column
@@ -487,3 +487,31 @@ def test_the_builtin_mesh_scene_loads_from_python():
     scene = optistep.Scene.load("tablecloth")
     assert scene.positions.shape == (469, 3)
     assert scene.triangles.shape == (864, 3)
+
+
+def test_a_tolerance_study_matches_the_cli_csv_but_for_seconds():
+    import optistep.study
+
+    scene = optistep.Scene.load("smooth-chain")
+    rows = optistep.study.tolerance(scene, t_end=0.2)
+    with tempfile.TemporaryDirectory() as d:
+        subprocess.run(
+            [cli(), "study", "tolerance", "smooth-chain", "--t-end", "0.2", "--repeats", "1", "--out", d],
+            check=True, capture_output=True,
+        )
+        expected = read_csv(os.path.join(d, "tolerance.csv"))
+    assert len(expected) == 9 + 5 and set(rows) == set(expected[0])
+    for k, e in enumerate(expected):
+        for column, text in e.items():
+            if column == "seconds":
+                assert rows[column][k] > 0
+            elif column in ("method", "status"):
+                assert rows[column][k] == text, column
+            elif column == "tolerance" and text == "":
+                assert np.isnan(rows[column][k])
+            else:
+                assert float(rows[column][k]) == float(text), column
+    # Looser tolerances are further from the converged solution.
+    assert rows["error_final"][0] > rows["error_final"][8]
+    with pytest.raises(ValueError, match=r"^t_end: must be finite"):
+        optistep.study.tolerance(scene, t_end=-1.0)

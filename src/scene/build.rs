@@ -121,7 +121,7 @@ impl Scene {
         s.description.clear();
         s.mesh = None;
         (s.method, s.dt, s.steps) = (Method::BackwardEuler, 0.0, 0);
-        fnv1a(format!("{s:?}").as_bytes())
+        crate::io::fnv1a(format!("{s:?}").as_bytes())
     }
 
     /// A simulation of the scene with another method, step and solver settings: the builder
@@ -177,11 +177,4 @@ impl Scene {
             self.solver.clone(),
         )?)
     }
-}
-
-/// FNV-1a, 64 bits.
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
 }

@@ -33,7 +33,66 @@ use std::time::Instant;
 
 /// Makes a fresh simulation of the studied scene, or says why it cannot (`E`: the builder's
 /// error, e.g. [`crate::scene::SceneError`]).
-pub type Builder<'a, E> = dyn Fn(Method, f64, &SolverSettings) -> Result<Simulation, E> + 'a;
+/// Shared between threads where a study runs points in parallel ([`parallel_map`]).
+pub type Builder<'a, E> = dyn Fn(Method, f64, &SolverSettings) -> Result<Simulation, E> + Sync + 'a;
+
+/// `f` of every item on up to `jobs` threads (1: this thread, in order), results in item
+/// order. For points whose *time* is not measured: threads share the machine's cores, so
+/// timed runs go one at a time.
+///
+/// ```
+/// let squares = optistep::study::parallel_map(&[1, 2, 3, 4], 3, |x| x * x);
+/// assert_eq!(squares, vec![1, 4, 9, 16]);
+/// ```
+pub fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    jobs: usize,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let jobs = jobs.clamp(1, items.len().max(1));
+    if jobs == 1 {
+        return items.iter().map(f).collect();
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut results: Vec<(usize, R)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..jobs)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(item) = items.get(k) else { break };
+                        done.push((k, f(item)));
+                    }
+                    done
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| match w.join() {
+                Ok(done) => done,
+                Err(panic) => std::panic::resume_unwind(panic),
+            })
+            .collect()
+    });
+    results.sort_by_key(|r| r.0);
+    results.into_iter().map(|r| r.1).collect()
+}
+
+/// The name of this machine, for the `host` column of study tables: run times compare only
+/// between rows of one host. From `SLURMD_NODENAME` or `HOSTNAME` if set, else the kernel's
+/// host name, else `unknown`.
+pub fn host_name() -> String {
+    ["SLURMD_NODENAME", "HOSTNAME"]
+        .iter()
+        .find_map(|v| std::env::var(v).ok().filter(|h| !h.trim().is_empty()))
+        .or_else(|| std::fs::read_to_string("/proc/sys/kernel/hostname").ok())
+        .or_else(|| std::fs::read_to_string("/etc/hostname").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "unknown".into())
+}
 
 /// How a run ended.
 #[derive(Clone, Debug, PartialEq)]
@@ -108,6 +167,19 @@ pub mod defaults {
         let mut all = dts.to_vec();
         all.extend([dt_ref, 2.0 * dt_ref]);
         super::common_frames(t_end, &all, 10)
+    }
+
+    /// The Newton tolerances a tolerance study sweeps, m/s: `1e-1 … 1e-9`.
+    pub fn tolerances() -> Vec<f64> {
+        (0..9).map(|k| 10f64.powi(-k - 1)).collect()
+    }
+
+    /// The iteration caps a tolerance study sweeps (no tolerance: exactly this many).
+    pub const ITERATION_CAPS: [usize; 5] = [1, 2, 3, 5, 8];
+
+    /// A tolerance study's end time: the scene's first 60 steps at most.
+    pub fn tolerance_t_end(dt: f64, steps: usize) -> f64 {
+        dt * steps.min(60) as f64
     }
 }
 
@@ -270,16 +342,33 @@ impl Reference {
         frames: usize,
         settings: &SolverSettings,
     ) -> Result<Self, StudyError> {
+        Self::compute_with_jobs(build, t_end, dt, frames, settings, 1)
+    }
+
+    /// [`Reference::compute`], the runs at `dt` and `2 dt` side by side when `jobs > 1` (the
+    /// same numbers: nothing here is timed).
+    pub fn compute_with_jobs<E: fmt::Display>(
+        build: &Builder<E>,
+        t_end: f64,
+        dt: f64,
+        frames: usize,
+        settings: &SolverSettings,
+        jobs: usize,
+    ) -> Result<Self, StudyError> {
         let tight = SolverSettings {
             tolerance: settings.tolerance.min(1e-9),
             ..settings.clone()
         };
         let method = Method::ImplicitMidpoint;
-        let fine = run(build, method, dt, &tight, t_end, frames);
+        let runs = parallel_map(&[dt, 2.0 * dt], jobs, |&h| {
+            run(build, method, h, &tight, t_end, frames)
+        });
+        let [fine, coarse]: [Run; 2] = runs
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("two steps, two runs"));
         if !fine.ok() {
             return Err(StudyError::Reference(fine.status));
         }
-        let coarse = run(build, method, 2.0 * dt, &tight, t_end, frames);
         let estimated_error = if coarse.ok() {
             Errors::between(&coarse.frames, &fine.frames).linf
         } else {

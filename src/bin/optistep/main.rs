@@ -13,6 +13,7 @@ mod check;
 mod output;
 mod render;
 mod run;
+mod shard;
 mod study;
 
 use anyhow::{Context, Result};

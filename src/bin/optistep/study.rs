@@ -12,6 +12,8 @@ use optistep::study::{self, stability, Reference};
 use optistep::Simulation;
 use std::path::{Path, PathBuf};
 
+use crate::shard::{self, Manifest, Shard, Table};
+
 #[derive(clap::Subcommand)]
 pub enum Study {
     /// Error against wall time for methods × steps.
@@ -30,6 +32,21 @@ pub enum Study {
         /// methods (comma-separated; default all presets)
         #[arg(long)]
         methods: Option<String>,
+        /// run only shard i of n (1 <= i <= n) and write a partial table for `study merge`
+        #[arg(long)]
+        shard: Option<String>,
+        /// cases run side by side (nothing in this study is timed)
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+    },
+    /// Combine the partial tables of a sharded study (`--shard i/n`) into its CSV and figure.
+    Merge {
+        /// folders holding the shards' `*.shard-i-of-n.csv` files (or the files themselves)
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// output directory (default: the first folder)
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -64,6 +81,18 @@ pub struct Common {
     /// Hessian strategies compared by `line-search`, comma-separated (default all)
     #[arg(long)]
     hessians: Option<String>,
+    /// run only shard i of n (1 <= i <= n) of `work-precision` or `order` and write a partial
+    /// table for `study merge`
+    #[arg(long)]
+    shard: Option<String>,
+    /// folder of reference solutions shared by shards and studies, keyed by what decides them
+    /// (default: the output folder)
+    #[arg(long = "reference-cache")]
+    reference_cache: Option<PathBuf>,
+    /// threads for what is not timed: the reference's two runs, and the points of `order`;
+    /// the timed runs of `work-precision` always go one at a time
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
     #[command(flatten)]
     overrides: Overrides,
 }
@@ -107,14 +136,24 @@ fn csv(path: &Path, header: &str, rows: &[Vec<String>]) -> Result<()> {
 struct Setup {
     scene: Scene,
     methods: Vec<Method>,
+    /// `--methods` as given (or the default): each item reads back with `Method::parse_spec`
+    method_specs: String,
     dts: Vec<f64>,
     t_end: f64,
     out: PathBuf,
+    shard: Option<Shard>,
+    reference_cache: Option<PathBuf>,
+    jobs: usize,
 }
 
 fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
     let scene = crate::load_scene(&c.scene, &c.overrides)?;
-    let methods = parse_methods(c.methods.as_deref().unwrap_or(default_methods))?;
+    let method_specs = c.methods.as_deref().unwrap_or(default_methods).to_string();
+    let methods = parse_methods(&method_specs)?;
+    let shard = c.shard.as_deref().map(Shard::parse).transpose()?;
+    if c.jobs == 0 {
+        bail!("--jobs: must be >= 1, got 0");
+    }
     let dts: Vec<f64> = match &c.dts {
         Some(list) => list
             .split(',')
@@ -145,16 +184,26 @@ fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
     Ok(Setup {
         scene,
         methods,
+        method_specs,
         dts,
         t_end,
         out,
+        shard,
+        reference_cache: c.reference_cache.clone(),
+        jobs: c.jobs,
     })
 }
 
 fn reference(s: &Setup, dt_ref: f64, frames: usize) -> Result<Reference> {
     let tolerance = s.scene.solver.tolerance.min(1e-9);
     let key = Reference::key(s.scene.fingerprint(), s.t_end, dt_ref, frames, tolerance);
-    let path = s.out.join("reference.csv");
+    let path = match &s.reference_cache {
+        Some(dir) => crate::ensure_dir(dir)?.join(format!(
+            "reference-{:016x}.csv",
+            optistep::io::fnv1a(key.as_bytes())
+        )),
+        None => s.out.join("reference.csv"),
+    };
     if let Some(r) = Reference::load(&path, &key) {
         say!(
             "reference: cached {} (implicit midpoint, h = {} s, estimated error {:.2e} m)",
@@ -166,13 +215,69 @@ fn reference(s: &Setup, dt_ref: f64, frames: usize) -> Result<Reference> {
     }
     say!("reference: implicit midpoint at h = {dt_ref} s, checked against 2h …");
     let build = builder(&s.scene);
-    let r = Reference::compute(&build, s.t_end, dt_ref, frames, &s.scene.solver)?;
-    r.save(&path, &key)?;
+    let r = Reference::compute_with_jobs(&build, s.t_end, dt_ref, frames, &s.scene.solver, s.jobs)?;
+    // Shards sharing a cache may finish together: the first to finish writes it (atomically);
+    // the others find it there, computed from the same key, and leave it.
+    if Reference::load(&path, &key).is_none() {
+        r.save(&path, &key)?;
+    }
     say!(
         "reference: estimated error {:.2e} m (distance between h and 2h)",
         r.estimated_error
     );
     Ok(r)
+}
+
+/// The points `0..points` this process runs: all of them, or its shard's.
+fn mine(points: usize, shard: Option<Shard>) -> Vec<usize> {
+    (0..points)
+        .filter(|&k| shard.map_or(true, |s| s.takes(k)))
+        .collect()
+}
+
+/// A study key: a hash of everything that decides its points and results, and of the program.
+fn study_key(parts: &str) -> String {
+    format!(
+        "{:016x}",
+        optistep::io::fnv1a(format!("{} {parts}", env!("CARGO_PKG_VERSION")).as_bytes())
+    )
+}
+
+/// The table of a whole study goes to `finish`; a shard's rows to its partial table.
+fn emit(
+    out: &Path,
+    manifest: &Manifest,
+    shard: Option<Shard>,
+    table: Table,
+    runs: &[usize],
+    finish: fn(&Path, &Manifest, &Table) -> Result<()>,
+) -> Result<()> {
+    match shard {
+        None => finish(out, manifest, &table),
+        Some(sh) => {
+            let path = shard::write_partial(out, manifest, sh, &table, runs)?;
+            say!(
+                "shard {}/{}: {} of the study's {} points; wrote {} — when every shard is done: optistep study merge {}",
+                sh.index + 1,
+                sh.count,
+                runs.len(),
+                manifest.points,
+                path.display(),
+                out.display()
+            );
+            Ok(())
+        }
+    }
+}
+
+fn no_shards(c: &Common, study: &str, why: &str) -> Result<()> {
+    if c.shard.is_some() {
+        bail!("--shard: {study} {why}; run it on one machine");
+    }
+    if c.jobs > 1 {
+        bail!("--jobs: {study} {why}, so its runs go one at a time");
+    }
+    Ok(())
 }
 
 pub fn run(study: Study) -> Result<()> {
@@ -181,9 +286,18 @@ pub fn run(study: Study) -> Result<()> {
         Study::Order(c) => order(&c),
         Study::LineSearch(c) => line_search(&c),
         Study::Tolerance(c) => tolerance(&c),
-        Study::Stability { out, methods } => stability(&out, methods.as_deref()),
+        Study::Stability {
+            out,
+            methods,
+            shard,
+            jobs,
+        } => stability(&out, methods.as_deref(), shard.as_deref(), jobs),
+        Study::Merge { shards, out } => merge(&shards, out),
     }
 }
+
+/// The columns of `work_precision.csv`.
+const WORK_PRECISION_COLUMNS: &str = "method,dt,tolerance,line_search,error_final,error_l2,error_linf,seconds,newton_iterations,ls_evaluations,status,host";
 
 fn work_precision(c: &Common) -> Result<()> {
     let s = setup(c, "work-precision", study::defaults::WORK_PRECISION_METHODS)?;
@@ -191,18 +305,18 @@ fn work_precision(c: &Common) -> Result<()> {
         .reference_dt
         .unwrap_or_else(|| study::defaults::work_precision_reference_dt(&s.dts));
     let frames = study::defaults::work_precision_frames(s.t_end, &s.dts, dt_ref);
+    let points: Vec<(Method, f64)> = s
+        .methods
+        .iter()
+        .flat_map(|&m| s.dts.iter().map(move |&h| (m, h)))
+        .collect();
+    let runs = mine(points.len(), s.shard);
+    if s.jobs > 1 {
+        say!("--jobs {}: the reference runs in parallel; the timed runs go one at a time, so their times compare", s.jobs);
+    }
     let r = reference(&s, dt_ref, frames)?;
     let build = builder(&s.scene);
-    let rows = study::work_precision(
-        &build,
-        &s.methods,
-        &s.dts,
-        &s.scene.solver,
-        s.t_end,
-        frames,
-        &r,
-        c.repeats,
-    );
+    let host = study::host_name();
     say!(
         "{:<28} {:>10} {:>11} {:>11} {:>11} {:>10} {:>8}  status",
         "method",
@@ -213,61 +327,140 @@ fn work_precision(c: &Common) -> Result<()> {
         "seconds",
         "newton"
     );
-    let mut lines = Vec::new();
-    for w in &rows {
-        say!(
-            "{:<28} {:>10.3e} {:>11.3e} {:>11.3e} {:>11.3e} {:>10.4} {:>8}  {}",
-            method_label(&w.method),
-            w.dt,
-            w.errors.final_time,
-            w.errors.l2,
-            w.errors.linf,
-            w.seconds,
-            w.newton_iterations,
-            w.status
-        );
-        lines.push(vec![
-            method_label(&w.method),
-            Num(w.dt).to_string(),
-            Num(w.tolerance).to_string(),
-            w.line_search.name().to_string(),
-            Num(w.errors.final_time).to_string(),
-            Num(w.errors.l2).to_string(),
-            Num(w.errors.linf).to_string(),
-            Num(w.seconds).to_string(),
-            w.newton_iterations.to_string(),
-            w.ls_evaluations.to_string(),
-            w.status.to_string(),
-        ]);
+    let mut table = Table::new(WORK_PRECISION_COLUMNS);
+    for &k in &runs {
+        let (m, dt) = points[k];
+        for w in study::work_precision(
+            &build,
+            &[m],
+            &[dt],
+            &s.scene.solver,
+            s.t_end,
+            frames,
+            &r,
+            c.repeats,
+        ) {
+            say!(
+                "{:<28} {:>10.3e} {:>11.3e} {:>11.3e} {:>11.3e} {:>10.4} {:>8}  {}",
+                method_label(&w.method),
+                w.dt,
+                w.errors.final_time,
+                w.errors.l2,
+                w.errors.linf,
+                w.seconds,
+                w.newton_iterations,
+                w.status
+            );
+            table.rows.push(vec![
+                method_label(&w.method),
+                Num(w.dt).to_string(),
+                Num(w.tolerance).to_string(),
+                w.line_search.name().to_string(),
+                Num(w.errors.final_time).to_string(),
+                Num(w.errors.l2).to_string(),
+                Num(w.errors.linf).to_string(),
+                Num(w.seconds).to_string(),
+                w.newton_iterations.to_string(),
+                w.ls_evaluations.to_string(),
+                w.status.to_string(),
+                host.clone(),
+            ]);
+        }
     }
-    csv(&s.out.join("work_precision.csv"), "method,dt,tolerance,line_search,error_final,error_l2,error_linf,seconds,newton_iterations,ls_evaluations,status", &lines)?;
-    let series = s
-        .methods
+    let manifest = Manifest {
+        study: "work-precision".into(),
+        stem: "work_precision".into(),
+        key: study_key(&format!(
+            "work-precision {:016x} {:?} {:?} {:e} {frames} {dt_ref:e} {}",
+            s.scene.fingerprint(),
+            s.methods,
+            s.dts,
+            s.t_end,
+            c.repeats
+        )),
+        points: points.len(),
+        meta: [
+            ("scene", s.scene.name.clone()),
+            ("t_end", Num(s.t_end).to_string()),
+            ("frames", frames.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect(),
+    };
+    emit(
+        &s.out,
+        &manifest,
+        s.shard,
+        table,
+        &runs,
+        finish_work_precision,
+    )
+}
+
+/// `work_precision.{csv,svg,png}` from the whole table: a curve per method (per method and
+/// host when the rows come from several hosts, whose times do not compare).
+fn finish_work_precision(out: &Path, m: &Manifest, table: &Table) -> Result<()> {
+    table.write(&out.join("work_precision.csv"))?;
+    let hosts = shard::hosts(table)?;
+    let (methods, host_of) = (table.strings("method")?, table.strings("host")?);
+    let (seconds, errors) = (table.numbers("seconds")?, table.numbers("error_final")?);
+    let mut curves: Vec<(String, &str)> = Vec::new();
+    for (method, host) in methods.iter().zip(&host_of) {
+        if !curves.iter().any(|(mm, h)| mm == method && h == host) {
+            curves.push((method.to_string(), host));
+        }
+    }
+    let series = curves
         .iter()
-        .map(|m| {
+        .map(|(method, host)| {
+            let label = if hosts.len() > 1 {
+                format!("{method} @ {host}")
+            } else {
+                method.clone()
+            };
             Series::line(
-                method_label(m),
-                rows.iter()
-                    .filter(|w| w.method == *m)
-                    .map(|w| (w.seconds, w.errors.final_time))
+                label,
+                (0..table.rows.len())
+                    .filter(|&k| methods[k] == method && host_of[k] == *host)
+                    .map(|k| (seconds[k], errors[k]))
                     .collect(),
             )
         })
         .collect();
+    let x_label = match &hosts[..] {
+        [one] => format!("wall time of the stepping (s, on {one})"),
+        _ => format!(
+            "wall time of the stepping (s; {} hosts: times compare only within one host)",
+            hosts.len()
+        ),
+    };
     Figure {
-        title: format!("work-precision: {} to T = {} s", s.scene.name, s.t_end),
-        x_label: "wall time of the stepping (s, this machine)".into(),
+        title: format!(
+            "work-precision: {} to T = {} s",
+            m.get("scene")?,
+            m.get("t_end")?
+        ),
+        x_label,
         y_label: "final-time position error (m)".into(),
         log_x: true,
         log_y: true,
         series,
         legend: Legend::Outside,
     }
-    .save(&s.out.join("work_precision"))?;
+    .save(&out.join("work_precision"))?;
     say!(
-        "wrote {}/work_precision.{{csv,svg,png}} ({frames} frames for the l2/linf errors)",
-        s.out.display()
+        "wrote {}/work_precision.{{csv,svg,png}} ({} frames for the l2/linf errors)",
+        out.display(),
+        m.get("frames")?
     );
+    if hosts.len() > 1 {
+        say!(
+            "the rows come from {} hosts ({}): compare run times only within one host",
+            hosts.len(),
+            hosts.join(", ")
+        );
+    }
     Ok(())
 }
 
@@ -278,65 +471,96 @@ fn order(c: &Common) -> Result<()> {
         .unwrap_or_else(|| study::defaults::order_reference_dt(&s.dts));
     let r = reference(&s, dt_ref, 1)?;
     let build = builder(&s.scene);
-    let (rows, fits) = study::order(&build, &s.methods, &s.dts, &s.scene.solver, s.t_end, &r);
-    let lines: Vec<Vec<String>> = rows
+    let points: Vec<(Method, f64)> = s
+        .methods
         .iter()
-        .map(|o| {
-            vec![
-                method_label(&o.method),
-                Num(o.dt).to_string(),
-                Num(o.error_final).to_string(),
-            ]
-        })
+        .flat_map(|&m| s.dts.iter().map(move |&h| (m, h)))
         .collect();
-    csv(&s.out.join("order.csv"), "method,dt,error_final", &lines)?;
-    say!("{:<28} {:>11} {:>8}", "method", "theoretical", "fitted");
-    let mut fit_lines = Vec::new();
-    for f in &fits {
-        let fitted = f.fitted.map_or("NaN".to_string(), |v| format!("{v:.3}"));
-        say!(
-            "{:<28} {:>11} {:>8}",
-            method_label(&f.method),
-            f.theoretical,
-            fitted
-        );
-        fit_lines.push(vec![
-            method_label(&f.method),
-            f.theoretical.to_string(),
-            fitted,
+    let runs = mine(points.len(), s.shard);
+    // Errors only, no times: the points may run side by side.
+    let rows = study::parallel_map(&runs, s.jobs, |&k| {
+        let (m, dt) = points[k];
+        study::order(&build, &[m], &[dt], &s.scene.solver, s.t_end, &r).0
+    });
+    let host = study::host_name();
+    let mut table = Table::new("method,dt,error_final,host");
+    for o in rows.iter().flatten() {
+        table.rows.push(vec![
+            method_label(&o.method),
+            Num(o.dt).to_string(),
+            Num(o.error_final).to_string(),
+            host.clone(),
         ]);
     }
+    let manifest = Manifest {
+        study: "order".into(),
+        stem: "order".into(),
+        key: study_key(&format!(
+            "order {:016x} {:?} {:?} {:e} {dt_ref:e}",
+            s.scene.fingerprint(),
+            s.methods,
+            s.dts,
+            s.t_end
+        )),
+        points: points.len(),
+        meta: [
+            ("scene", s.scene.name.clone()),
+            ("t_end", Num(s.t_end).to_string()),
+            ("methods", s.method_specs.clone()),
+            ("reference_error", Num(r.estimated_error).to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect(),
+    };
+    emit(&s.out, &manifest, s.shard, table, &runs, finish_order)
+}
+
+/// `order.csv`, the fitted slopes (`order_slopes.csv`) and the figure from the whole table.
+fn finish_order(out: &Path, m: &Manifest, table: &Table) -> Result<()> {
+    table.write(&out.join("order.csv"))?;
+    let methods = parse_methods(m.get("methods")?)?;
+    let (labels, dts, errors) = (
+        table.strings("method")?,
+        table.numbers("dt")?,
+        table.numbers("error_final")?,
+    );
+    let of = |label: &str| -> (Vec<f64>, Vec<f64>) {
+        (0..labels.len())
+            .filter(|&k| labels[k] == label)
+            .map(|k| (dts[k], errors[k]))
+            .unzip()
+    };
+    say!("{:<28} {:>11} {:>8}", "method", "theoretical", "fitted");
+    let mut fit_lines = Vec::new();
+    let mut series = Vec::new();
+    for method in &methods {
+        let label = method_label(method);
+        let (h, e) = of(&label);
+        let fitted = study::metrics::fitted_slope(&h, &e);
+        let theoretical = method.build().order();
+        let shown = fitted.map_or("NaN".to_string(), |v| format!("{v:.3}"));
+        say!("{:<28} {:>11} {:>8}", label, theoretical, shown);
+        fit_lines.push(vec![label.clone(), theoretical.to_string(), shown]);
+        let slope = fitted.map_or("no fit".into(), |v| format!("slope {v:.2}"));
+        series.push(Series::line(
+            format!("{label} ({slope})"),
+            h.into_iter().zip(e).collect(),
+        ));
+    }
     csv(
-        &s.out.join("order_slopes.csv"),
+        &out.join("order_slopes.csv"),
         "method,theoretical_order,fitted_slope",
         &fit_lines,
     )?;
-    let mut series: Vec<Series> = s
-        .methods
-        .iter()
-        .zip(&fits)
-        .map(|(m, f)| {
-            let slope = f
-                .fitted
-                .map_or("no fit".into(), |v| format!("slope {v:.2}"));
-            Series::line(
-                format!("{} ({slope})", method_label(m)),
-                rows.iter()
-                    .filter(|o| o.method == *m)
-                    .map(|o| (o.dt, o.error_final))
-                    .collect(),
-            )
-        })
-        .collect();
     // Reference slopes 1 and 2 through the median error at the largest step.
     let (h_max, h_min) = (
-        s.dts.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        s.dts.iter().copied().fold(f64::INFINITY, f64::min),
+        dts.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        dts.iter().copied().fold(f64::INFINITY, f64::min),
     );
-    let mut at_max: Vec<f64> = rows
-        .iter()
-        .filter(|o| o.dt == h_max && o.error_final.is_finite() && o.error_final > 0.0)
-        .map(|o| o.error_final)
+    let mut at_max: Vec<f64> = (0..dts.len())
+        .filter(|&k| dts[k] == h_max && errors[k].is_finite() && errors[k] > 0.0)
+        .map(|k| errors[k])
         .collect();
     at_max.sort_by(f64::total_cmp);
     if let Some(&e) = at_max.get(at_max.len() / 2) {
@@ -348,7 +572,11 @@ fn order(c: &Common) -> Result<()> {
         }
     }
     Figure {
-        title: format!("convergence order: {} at T = {} s", s.scene.name, s.t_end),
+        title: format!(
+            "convergence order: {} at T = {} s",
+            m.get("scene")?,
+            m.get("t_end")?
+        ),
         x_label: "time step h (s)".into(),
         y_label: "final-time position error (m)".into(),
         log_x: true,
@@ -356,16 +584,21 @@ fn order(c: &Common) -> Result<()> {
         series,
         legend: Legend::Outside,
     }
-    .save(&s.out.join("order"))?;
+    .save(&out.join("order"))?;
     say!(
         "reference error estimate {:.2e} m; wrote {}/order.{{csv,svg,png}} and order_slopes.csv",
-        r.estimated_error,
-        s.out.display()
+        m.get("reference_error")?.parse::<f64>().unwrap_or(f64::NAN),
+        out.display()
     );
     Ok(())
 }
 
 fn line_search(c: &Common) -> Result<()> {
+    no_shards(
+        c,
+        "line-search",
+        "compares the run times of its variants with each other",
+    )?;
     let s = setup(c, "line-search", "backward-euler")?;
     let methods = if c.methods.is_some() {
         s.methods.clone()
@@ -505,15 +738,27 @@ fn line_search(c: &Common) -> Result<()> {
 }
 
 fn tolerance(c: &Common) -> Result<()> {
+    no_shards(
+        c,
+        "tolerance",
+        "compares each run's time with the converged run's",
+    )?;
+    if c.reference_cache.is_some() {
+        bail!(
+            "--reference-cache: tolerance measures against its own converged run, not a reference"
+        );
+    }
     let s = setup(c, "tolerance", "backward-euler")?;
     let methods = if c.methods.is_some() {
         s.methods.clone()
     } else {
         vec![s.scene.method]
     };
-    let t_end = c.t_end.unwrap_or(s.scene.dt * s.scene.steps.min(60) as f64);
-    let tolerances: Vec<f64> = (0..9).map(|k| 10f64.powi(-k - 1)).collect();
-    let caps = [1, 2, 3, 5, 8];
+    let t_end = c
+        .t_end
+        .unwrap_or_else(|| study::defaults::tolerance_t_end(s.scene.dt, s.scene.steps));
+    let tolerances = study::defaults::tolerances();
+    let caps = study::defaults::ITERATION_CAPS;
     let build = builder(&s.scene);
     let mut lines = Vec::new();
     let mut series = Vec::new();
@@ -611,11 +856,18 @@ fn short(v: f64) -> String {
     }
 }
 
-fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
-    use stability::Verdict;
-    let methods = parse_methods(methods.unwrap_or(
+/// The columns of `stability.csv`.
+const STABILITY_COLUMNS: &str = "case,method,dt,steps,stable_dt_estimate,outcome,step,max_energy_ratio,newton_iterations,dt_above_estimate,detail,host";
+
+fn stability(out: &Path, methods: Option<&str>, shard: Option<&str>, jobs: usize) -> Result<()> {
+    let specs = methods.unwrap_or(
         "forward-euler,symplectic-euler,backward-euler,trapezoid,implicit-midpoint,bdf2,newmark",
-    ))?;
+    );
+    let methods = parse_methods(specs)?;
+    let shard = shard.map(Shard::parse).transpose()?;
+    if jobs == 0 {
+        bail!("--jobs: must be >= 1, got 0");
+    }
     let out = crate::ensure_dir(out)?;
     // A generous cap: nearly inextensible chains (1e10 N/m) need ~300 iterations in one step.
     let settings = SolverSettings {
@@ -623,8 +875,22 @@ fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
         ..Default::default()
     };
     let cases = stability::suite()?;
-    let mut lines = Vec::new();
-    let mut cells = Vec::new();
+    let points: Vec<(usize, Method)> = (0..cases.len())
+        .flat_map(|c| methods.iter().map(move |&m| (c, m)))
+        .collect();
+    let runs = mine(points.len(), shard);
+    // Verdicts, energies and iteration counts, no times: the points may run side by side.
+    let results = study::parallel_map(&runs, jobs, |&k| {
+        let (c, m) = points[k];
+        let case = &cases[c];
+        let lambda = stability::max_eigenvalue(case, 200);
+        let h_crit = if lambda > 0.0 {
+            2.0 / lambda.sqrt()
+        } else {
+            f64::INFINITY
+        };
+        (h_crit, stability::run_case(case, m, &settings))
+    });
     say!(
         "{:<22} {:>9} {:>11} {:<18} {:<28} {:>12} {:>8}",
         "case",
@@ -635,62 +901,97 @@ fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
         "max E/E0",
         "newton"
     );
-    for case in &cases {
-        let lambda = stability::max_eigenvalue(case, 200);
-        let h_crit = if lambda > 0.0 {
-            2.0 / lambda.sqrt()
-        } else {
-            f64::INFINITY
+    let host = study::host_name();
+    let mut table = Table::new(STABILITY_COLUMNS);
+    for (&k, (h_crit, o)) in runs.iter().zip(&results) {
+        let (c, m) = points[k];
+        let case = &cases[c];
+        let outcome = match o.step {
+            Some(step) => format!("{} at step {step}", o.verdict),
+            None => o.verdict.to_string(),
         };
+        say!(
+            "{:<22} {:>9.1e} {:>11.3e} {:<18} {:<28} {:>12.4e} {:>8}",
+            case.name,
+            case.dt,
+            h_crit,
+            method_label(&m),
+            outcome,
+            o.max_energy_ratio,
+            o.newton_iterations
+        );
+        table.rows.push(vec![
+            case.name.clone(),
+            method_label(&m),
+            Num(case.dt).to_string(),
+            case.steps.to_string(),
+            Num(*h_crit).to_string(),
+            o.verdict.name().to_string(),
+            o.step.map_or(String::new(), |s| s.to_string()),
+            Num(o.max_energy_ratio).to_string(),
+            o.newton_iterations.to_string(),
+            (case.dt > *h_crit).to_string(),
+            o.detail.clone(),
+            host.clone(),
+        ]);
+    }
+    let manifest = Manifest {
+        study: "stability".into(),
+        stem: "stability".into(),
+        key: study_key(&format!(
+            "stability {:?} {} {:?}",
+            methods,
+            cases.len(),
+            settings
+        )),
+        points: points.len(),
+        meta: [("methods".to_string(), specs.to_string())].into(),
+    };
+    emit(&out, &manifest, shard, table, &runs, finish_stability)
+}
+
+/// `stability.{csv,svg,png}` from the whole table: a cell per case and method.
+fn finish_stability(out: &Path, m: &Manifest, table: &Table) -> Result<()> {
+    use stability::Verdict;
+    table.write(&out.join("stability.csv"))?;
+    let columns: Vec<String> = parse_methods(m.get("methods")?)?
+        .iter()
+        .map(method_label)
+        .collect();
+    let (case, method, outcome, step) = (
+        table.strings("case")?,
+        table.strings("method")?,
+        table.strings("outcome")?,
+        table.strings("step")?,
+    );
+    let (dt, ratio) = (table.numbers("dt")?, table.numbers("max_energy_ratio")?);
+    let mut rows: Vec<(String, f64)> = Vec::new();
+    for k in 0..case.len() {
+        if !rows.iter().any(|r| r.0 == case[k]) {
+            rows.push((case[k].to_string(), dt[k]));
+        }
+    }
+    let mut cells = Vec::new();
+    for (name, _) in &rows {
         let mut row = Vec::new();
-        for m in &methods {
-            let o = stability::run_case(case, *m, &settings);
-            let outcome = match o.step {
-                Some(step) => format!("{} at step {step}", o.verdict),
-                None => o.verdict.to_string(),
-            };
-            say!(
-                "{:<22} {:>9.1e} {:>11.3e} {:<18} {:<28} {:>12.4e} {:>8}",
-                case.name,
-                case.dt,
-                h_crit,
-                method_label(m),
-                outcome,
-                o.max_energy_ratio,
-                o.newton_iterations
-            );
-            lines.push(vec![
-                case.name.clone(),
-                method_label(m),
-                Num(case.dt).to_string(),
-                case.steps.to_string(),
-                Num(h_crit).to_string(),
-                o.verdict.name().to_string(),
-                o.step.map_or(String::new(), |s| s.to_string()),
-                Num(o.max_energy_ratio).to_string(),
-                o.newton_iterations.to_string(),
-                (case.dt > h_crit).to_string(),
-                o.detail.clone(),
-            ]);
-            let mut text = format!("E/E0 {}", short(o.max_energy_ratio));
-            if let Some(step) = o.step {
-                text.push_str(&format!("\nat step {step}"));
+        for label in &columns {
+            let k = (0..case.len())
+                .find(|&k| case[k] == name && method[k] == label)
+                .with_context(|| format!("stability: no row for case {name}, method {label}"))?;
+            let mut text = format!("E/E0 {}", short(ratio[k]));
+            if !step[k].is_empty() {
+                text.push_str(&format!("\nat step {}", step[k]));
             }
             row.push(Cell {
                 category: Verdict::ALL
                     .iter()
-                    .position(|v| *v == o.verdict)
+                    .position(|v| v.name() == outcome[k])
                     .unwrap_or(0),
                 text,
             });
         }
         cells.push(row);
     }
-    csv(
-        &out.join("stability.csv"),
-        "case,method,dt,steps,stable_dt_estimate,outcome,step,max_energy_ratio,newton_iterations,dt_above_estimate,detail",
-        &lines,
-    )?;
     let colours = [
         [166, 219, 160],
         [254, 224, 139],
@@ -699,11 +1000,11 @@ fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
     ];
     Grid {
         title: "stability suite: outcome and largest E(t)/E(0) per method and case".into(),
-        rows: cases
+        rows: rows
             .iter()
-            .map(|c| format!("{} (h = {:.0e} s)", c.name, c.dt))
+            .map(|(name, dt)| format!("{name} (h = {dt:.0e} s)"))
             .collect(),
-        columns: methods.iter().map(method_label).collect(),
+        columns,
         cells,
         categories: Verdict::ALL
             .iter()
@@ -719,4 +1020,32 @@ fn stability(out: &Path, methods: Option<&str>) -> Result<()> {
     .save(&out.join("stability"))?;
     say!("h_crit = 2/sqrt(lambda_max(M^-1 K)) at the initial state; wrote {}/stability.{{csv,svg,png}}", out.display());
     Ok(())
+}
+
+/// `study merge`: the shards' partial tables, checked and combined, through the same
+/// finishing code as a one-machine run.
+fn merge(shards: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
+    let (manifest, table) = shard::merge(shards)?;
+    let first = &shards[0];
+    let default = if first.is_file() {
+        first.parent().map_or(PathBuf::from("."), Path::to_path_buf)
+    } else {
+        first.clone()
+    };
+    let out = crate::ensure_dir(&out.unwrap_or(default))?;
+    let hosts = shard::hosts(&table)?;
+    say!(
+        "merged {} points of a {} study from {} host{} ({})",
+        manifest.points,
+        manifest.study,
+        hosts.len(),
+        if hosts.len() == 1 { "" } else { "s" },
+        hosts.join(", ")
+    );
+    match manifest.study.as_str() {
+        "work-precision" => finish_work_precision(&out, &manifest, &table),
+        "order" => finish_order(&out, &manifest, &table),
+        "stability" => finish_stability(&out, &manifest, &table),
+        other => bail!("merge: `{other}` is not a study that shards"),
+    }
 }

@@ -28,23 +28,18 @@ impl fmt::Debug for TriangleMesh {
     /// Name, sizes and a hash of the contents: enough to tell two meshes apart (the scene's
     /// fingerprint reads it) without printing every vertex.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mut h: u64 = 0xcbf29ce484222325;
-        let mut eat = |bytes: &[u8]| {
-            for b in bytes {
-                h ^= u64::from(*b);
-                h = h.wrapping_mul(0x100000001b3);
-            }
-        };
+        let mut bytes = Vec::with_capacity(24 * (self.vertices.len() + self.triangles.len()));
         for v in &self.vertices {
             for c in v {
-                eat(&c.to_bits().to_le_bytes());
+                bytes.extend_from_slice(&c.to_bits().to_le_bytes());
             }
         }
         for t in &self.triangles {
             for &i in t {
-                eat(&(i as u64).to_le_bytes());
+                bytes.extend_from_slice(&(i as u64).to_le_bytes());
             }
         }
+        let h = crate::io::fnv1a(&bytes);
         write!(
             f,
             "TriangleMesh({:?}, {} vertices, {} triangles, {h:016x})",
