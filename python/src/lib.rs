@@ -4,18 +4,20 @@
 //! `optistep` crate.
 
 use engine::energy::{MembraneMaterial, Spring};
+use engine::io::Num;
 use engine::scene::{Bending, BendingModel};
 use engine::scene::{IntegratorKeys, Scene, SolverKeys};
 use engine::solver::StepStats;
+use engine::study::report;
 use engine::Simulation;
 use engine::System;
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
@@ -1121,14 +1123,29 @@ fn table<'py>(
 }
 
 fn label(m: &engine::integrator::Method) -> String {
-    m.build().name()
+    report::method_label(m)
+}
+
+/// With `out` given, the command line's CSV and figure of a study, written there by `write`
+/// (the same code as `optistep study …`); nothing otherwise.
+fn write_outputs(
+    out: Option<PathBuf>,
+    write: impl FnOnce(&Path) -> Result<(), report::ReportError>,
+) -> PyResult<()> {
+    let Some(dir) = out else {
+        return Ok(());
+    };
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| value_error(format!("out: cannot create {}: {e}", dir.display())))?;
+    write(&dir).map_err(|e| PyOSError::new_err(format!("out: {e}")))
 }
 
 /// Error against run time: every method × step against a reference solution (implicit midpoint
 /// at the smallest step over 8, checked against twice that), as `optistep study
 /// work-precision` computes it. Returns the columns of its `work_precision.csv` as arrays.
 #[pyfunction]
-#[pyo3(signature = (scene, methods = None, dts = None, t_end = None, reference_dt = None, repeats = 1))]
+#[pyo3(signature = (scene, methods = None, dts = None, t_end = None, reference_dt = None, repeats = 1, out = None))]
+#[allow(clippy::too_many_arguments)]
 fn work_precision<'py>(
     py: Python<'py>,
     scene: &PyScene,
@@ -1137,6 +1154,7 @@ fn work_precision<'py>(
     t_end: Option<f64>,
     reference_dt: Option<f64>,
     repeats: usize,
+    out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use engine::study::{self, defaults, Reference};
     let scene = &scene.scene;
@@ -1162,6 +1180,10 @@ fn work_precision<'py>(
             ))
         })
         .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    write_outputs(out, |dir| {
+        let t = report::work_precision_table(&rows, &engine::study::host_name());
+        report::work_precision_outputs(dir, &t, &scene.name, &Num(p.t_end).to_string())
+    })?;
     table(
         py,
         vec![
@@ -1206,7 +1228,7 @@ fn work_precision<'py>(
 /// smallest step over 16), as `optistep study order` computes it. Returns the columns of its
 /// `order.csv` and of its `order_slopes.csv`, as two dicts of arrays.
 #[pyfunction]
-#[pyo3(signature = (scene, methods = None, dts = None, t_end = None, reference_dt = None))]
+#[pyo3(signature = (scene, methods = None, dts = None, t_end = None, reference_dt = None, out = None))]
 fn order<'py>(
     py: Python<'py>,
     scene: &PyScene,
@@ -1214,6 +1236,7 @@ fn order<'py>(
     dts: Option<Vec<f64>>,
     t_end: Option<f64>,
     reference_dt: Option<f64>,
+    out: Option<PathBuf>,
 ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
     use engine::study::{self, defaults, Reference};
     let scene = &scene.scene;
@@ -1233,6 +1256,11 @@ fn order<'py>(
             ))
         })
         .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    write_outputs(out, |dir| {
+        let t = report::order_table(&rows, &engine::study::host_name());
+        report::order_outputs(dir, &t, &p.methods, &scene.name, &Num(p.t_end).to_string())
+            .map(|_| ())
+    })?;
     let points = table(
         py,
         vec![
@@ -1266,13 +1294,14 @@ fn order<'py>(
 /// (default the scene's), as `optistep study tolerance` computes it. Returns the columns of its
 /// `tolerance.csv` as arrays (`tolerance` NaN for the capped rows, which the CSV leaves empty).
 #[pyfunction]
-#[pyo3(signature = (scene, methods = None, t_end = None, repeats = 1))]
+#[pyo3(signature = (scene, methods = None, t_end = None, repeats = 1, out = None))]
 fn tolerance<'py>(
     py: Python<'py>,
     scene: &PyScene,
     methods: Option<Vec<String>>,
     t_end: Option<f64>,
     repeats: usize,
+    out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use engine::study::{self, defaults};
     let scene = &scene.scene;
@@ -1314,6 +1343,9 @@ fn tolerance<'py>(
                 .map(|v| v.into_iter().flatten().collect::<Vec<_>>())
         })
         .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    write_outputs(out, |dir| {
+        report::tolerance_outputs(dir, &report::tolerance_table(&rows, scene.dt), &scene.name)
+    })?;
     table(
         py,
         vec![

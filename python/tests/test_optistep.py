@@ -515,3 +515,24 @@ def test_a_tolerance_study_matches_the_cli_csv_but_for_seconds():
     assert rows["error_final"][0] > rows["error_final"][8]
     with pytest.raises(ValueError, match=r"^t_end: must be finite"):
         optistep.study.tolerance(scene, t_end=-1.0)
+
+
+def test_studies_plot_nothing_unless_asked_and_then_what_the_cli_writes(tmp_path, monkeypatch):
+    import optistep.study
+
+    monkeypatch.chdir(tmp_path)
+    scene = optistep.Scene.load("smooth-chain")
+    kw = dict(methods=["backward-euler", "trapezoid"], dts=[0.02, 0.01], t_end=0.4)
+    optistep.study.order(scene, **kw)
+    assert list(tmp_path.iterdir()) == []
+    out = tmp_path / "order"
+    points, slopes = optistep.study.order(scene, out=str(out), **kw)
+    for f in ["order.csv", "order_slopes.csv", "order.svg", "order.png"]:
+        assert (out / f).is_file(), f
+    written = read_csv(out / "order.csv")
+    assert [float(r["error_final"]) for r in written] == list(points["error_final"])
+    fitted = read_csv(out / "order_slopes.csv")
+    assert [float(r["fitted_slope"]) for r in fitted] == pytest.approx(list(slopes["fitted_slope"]), abs=5e-4)
+    rows = optistep.study.tolerance(scene, t_end=0.2, out=str(tmp_path / "tol"))
+    assert len(read_csv(tmp_path / "tol" / "tolerance.csv")) == len(rows["method"])
+    assert (tmp_path / "tol" / "tolerance.png").is_file()

@@ -19,6 +19,7 @@
 //! halving that step; its estimated error is reported next to it.
 
 pub mod metrics;
+pub mod report;
 pub mod stability;
 
 use crate::integrator::Method;

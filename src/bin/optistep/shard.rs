@@ -10,6 +10,7 @@
 
 use anyhow::{bail, Context, Result};
 use optistep::io::{parse_csv, write_csv_row, OutputFile};
+pub use optistep::study::report::Table;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -43,55 +44,6 @@ impl Shard {
     /// Whether point `k` is this shard's.
     pub fn takes(&self, k: usize) -> bool {
         k % self.count == self.index
-    }
-}
-
-/// A study's table: header and rows, as written to its CSV.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Table {
-    pub header: Vec<String>,
-    pub rows: Vec<Vec<String>>,
-}
-
-impl Table {
-    pub fn new(header: &str) -> Self {
-        Self {
-            header: header.split(',').map(str::to_string).collect(),
-            rows: Vec::new(),
-        }
-    }
-
-    /// The index of `column`.
-    pub fn column(&self, column: &str) -> Result<usize> {
-        self.header
-            .iter()
-            .position(|h| h == column)
-            .with_context(|| format!("the table has no column `{column}`"))
-    }
-
-    /// Column `column` of every row, parsed as numbers (`NaN` and `inf` as written).
-    pub fn numbers(&self, column: &str) -> Result<Vec<f64>> {
-        let c = self.column(column)?;
-        self.rows
-            .iter()
-            .map(|r| {
-                r[c].parse::<f64>()
-                    .with_context(|| format!("{column}: `{}` is not a number", r[c]))
-            })
-            .collect()
-    }
-
-    /// Column `column` of every row, as written.
-    pub fn strings(&self, column: &str) -> Result<Vec<&str>> {
-        let c = self.column(column)?;
-        Ok(self.rows.iter().map(|r| r[c].as_str()).collect())
-    }
-
-    /// Writes the table as CSV.
-    pub fn write(&self, path: &Path) -> Result<()> {
-        let header: Vec<&str> = self.header.iter().map(String::as_str).collect();
-        optistep::io::write_csv(path, &header, &self.rows)?;
-        Ok(())
     }
 }
 
@@ -331,17 +283,6 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Manifest, Table)> {
             rows: rows.into_iter().map(|r| r.1).collect(),
         },
     ))
-}
-
-/// The distinct hosts of a table's `host` column, in order of appearance.
-pub fn hosts(table: &Table) -> Result<Vec<String>> {
-    let mut hosts: Vec<String> = Vec::new();
-    for h in table.strings("host")? {
-        if !hosts.iter().any(|k| k == h) {
-            hosts.push(h.to_string());
-        }
-    }
-    Ok(hosts)
 }
 
 #[cfg(test)]

@@ -5,7 +5,7 @@ use crate::Overrides;
 use anyhow::{bail, Context, Result};
 use optistep::integrator::Method;
 use optistep::io::write_csv;
-use optistep::plot::{Cell, Figure, Grid, Legend, Panels, Series};
+use optistep::plot::{Figure, Legend, Panels, Series};
 use optistep::scene::{Scene, SceneError};
 use optistep::solver::{HessianStrategy, LineSearchKind, SolverSettings};
 use optistep::study::{self, stability, Reference};
@@ -117,9 +117,7 @@ fn parse_list<T>(
         .collect()
 }
 
-fn method_label(m: &Method) -> String {
-    m.build().name()
-}
+use optistep::study::report::{self, method_label};
 
 fn builder(
     scene: &Scene,
@@ -296,9 +294,6 @@ pub fn run(study: Study) -> Result<()> {
     }
 }
 
-/// The columns of `work_precision.csv`.
-const WORK_PRECISION_COLUMNS: &str = "method,dt,tolerance,line_search,error_final,error_l2,error_linf,seconds,newton_iterations,ls_evaluations,status,host";
-
 fn work_precision(c: &Common) -> Result<()> {
     let s = setup(c, "work-precision", study::defaults::WORK_PRECISION_METHODS)?;
     let dt_ref = c
@@ -327,7 +322,7 @@ fn work_precision(c: &Common) -> Result<()> {
         "seconds",
         "newton"
     );
-    let mut table = Table::new(WORK_PRECISION_COLUMNS);
+    let mut rows = Vec::new();
     for &k in &runs {
         let (m, dt) = points[k];
         for w in study::work_precision(
@@ -351,22 +346,10 @@ fn work_precision(c: &Common) -> Result<()> {
                 w.newton_iterations,
                 w.status
             );
-            table.rows.push(vec![
-                method_label(&w.method),
-                Num(w.dt).to_string(),
-                Num(w.tolerance).to_string(),
-                w.line_search.name().to_string(),
-                Num(w.errors.final_time).to_string(),
-                Num(w.errors.l2).to_string(),
-                Num(w.errors.linf).to_string(),
-                Num(w.seconds).to_string(),
-                w.newton_iterations.to_string(),
-                w.ls_evaluations.to_string(),
-                w.status.to_string(),
-                host.clone(),
-            ]);
+            rows.push(w);
         }
     }
+    let table = report::work_precision_table(&rows, &host);
     let manifest = Manifest {
         study: "work-precision".into(),
         stem: "work_precision".into(),
@@ -398,62 +381,15 @@ fn work_precision(c: &Common) -> Result<()> {
     )
 }
 
-/// `work_precision.{csv,svg,png}` from the whole table: a curve per method (per method and
-/// host when the rows come from several hosts, whose times do not compare).
+/// `work_precision.{csv,svg,png}` from the whole table.
 fn finish_work_precision(out: &Path, m: &Manifest, table: &Table) -> Result<()> {
-    table.write(&out.join("work_precision.csv"))?;
-    let hosts = shard::hosts(table)?;
-    let (methods, host_of) = (table.strings("method")?, table.strings("host")?);
-    let (seconds, errors) = (table.numbers("seconds")?, table.numbers("error_final")?);
-    let mut curves: Vec<(String, &str)> = Vec::new();
-    for (method, host) in methods.iter().zip(&host_of) {
-        if !curves.iter().any(|(mm, h)| mm == method && h == host) {
-            curves.push((method.to_string(), host));
-        }
-    }
-    let series = curves
-        .iter()
-        .map(|(method, host)| {
-            let label = if hosts.len() > 1 {
-                format!("{method} @ {host}")
-            } else {
-                method.clone()
-            };
-            Series::line(
-                label,
-                (0..table.rows.len())
-                    .filter(|&k| methods[k] == method && host_of[k] == *host)
-                    .map(|k| (seconds[k], errors[k]))
-                    .collect(),
-            )
-        })
-        .collect();
-    let x_label = match &hosts[..] {
-        [one] => format!("wall time of the stepping (s, on {one})"),
-        _ => format!(
-            "wall time of the stepping (s; {} hosts: times compare only within one host)",
-            hosts.len()
-        ),
-    };
-    Figure {
-        title: format!(
-            "work-precision: {} to T = {} s",
-            m.get("scene")?,
-            m.get("t_end")?
-        ),
-        x_label,
-        y_label: "final-time position error (m)".into(),
-        log_x: true,
-        log_y: true,
-        series,
-        legend: Legend::Outside,
-    }
-    .save(&out.join("work_precision"))?;
+    report::work_precision_outputs(out, table, m.get("scene")?, m.get("t_end")?)?;
     say!(
         "wrote {}/work_precision.{{csv,svg,png}} ({} frames for the l2/linf errors)",
         out.display(),
         m.get("frames")?
     );
+    let hosts = table.distinct("host")?;
     if hosts.len() > 1 {
         say!(
             "the rows come from {} hosts ({}): compare run times only within one host",
@@ -482,16 +418,8 @@ fn order(c: &Common) -> Result<()> {
         let (m, dt) = points[k];
         study::order(&build, &[m], &[dt], &s.scene.solver, s.t_end, &r).0
     });
-    let host = study::host_name();
-    let mut table = Table::new("method,dt,error_final,host");
-    for o in rows.iter().flatten() {
-        table.rows.push(vec![
-            method_label(&o.method),
-            Num(o.dt).to_string(),
-            Num(o.error_final).to_string(),
-            host.clone(),
-        ]);
-    }
+    let rows: Vec<_> = rows.into_iter().flatten().collect();
+    let table = report::order_table(&rows, &study::host_name());
     let manifest = Manifest {
         study: "order".into(),
         stem: "order".into(),
@@ -518,73 +446,13 @@ fn order(c: &Common) -> Result<()> {
 
 /// `order.csv`, the fitted slopes (`order_slopes.csv`) and the figure from the whole table.
 fn finish_order(out: &Path, m: &Manifest, table: &Table) -> Result<()> {
-    table.write(&out.join("order.csv"))?;
     let methods = parse_methods(m.get("methods")?)?;
-    let (labels, dts, errors) = (
-        table.strings("method")?,
-        table.numbers("dt")?,
-        table.numbers("error_final")?,
-    );
-    let of = |label: &str| -> (Vec<f64>, Vec<f64>) {
-        (0..labels.len())
-            .filter(|&k| labels[k] == label)
-            .map(|k| (dts[k], errors[k]))
-            .unzip()
-    };
+    let fits = report::order_outputs(out, table, &methods, m.get("scene")?, m.get("t_end")?)?;
     say!("{:<28} {:>11} {:>8}", "method", "theoretical", "fitted");
-    let mut fit_lines = Vec::new();
-    let mut series = Vec::new();
-    for method in &methods {
-        let label = method_label(method);
-        let (h, e) = of(&label);
-        let fitted = study::metrics::fitted_slope(&h, &e);
-        let theoretical = method.build().order();
-        let shown = fitted.map_or("NaN".to_string(), |v| format!("{v:.3}"));
-        say!("{:<28} {:>11} {:>8}", label, theoretical, shown);
-        fit_lines.push(vec![label.clone(), theoretical.to_string(), shown]);
-        let slope = fitted.map_or("no fit".into(), |v| format!("slope {v:.2}"));
-        series.push(Series::line(
-            format!("{label} ({slope})"),
-            h.into_iter().zip(e).collect(),
-        ));
+    for f in &fits {
+        let fitted = f.fitted.map_or("NaN".to_string(), |v| format!("{v:.3}"));
+        say!("{:<28} {:>11} {:>8}", f.method, f.theoretical, fitted);
     }
-    csv(
-        &out.join("order_slopes.csv"),
-        "method,theoretical_order,fitted_slope",
-        &fit_lines,
-    )?;
-    // Reference slopes 1 and 2 through the median error at the largest step.
-    let (h_max, h_min) = (
-        dts.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        dts.iter().copied().fold(f64::INFINITY, f64::min),
-    );
-    let mut at_max: Vec<f64> = (0..dts.len())
-        .filter(|&k| dts[k] == h_max && errors[k].is_finite() && errors[k] > 0.0)
-        .map(|k| errors[k])
-        .collect();
-    at_max.sort_by(f64::total_cmp);
-    if let Some(&e) = at_max.get(at_max.len() / 2) {
-        for p in [1, 2] {
-            series.push(Series::reference(
-                format!("reference slope {p}"),
-                vec![(h_max, e), (h_min, e * (h_min / h_max).powi(p))],
-            ));
-        }
-    }
-    Figure {
-        title: format!(
-            "convergence order: {} at T = {} s",
-            m.get("scene")?,
-            m.get("t_end")?
-        ),
-        x_label: "time step h (s)".into(),
-        y_label: "final-time position error (m)".into(),
-        log_x: true,
-        log_y: true,
-        series,
-        legend: Legend::Outside,
-    }
-    .save(&out.join("order"))?;
     say!(
         "reference error estimate {:.2e} m; wrote {}/order.{{csv,svg,png}} and order_slopes.csv",
         m.get("reference_error")?.parse::<f64>().unwrap_or(f64::NAN),
@@ -760,8 +628,7 @@ fn tolerance(c: &Common) -> Result<()> {
     let tolerances = study::defaults::tolerances();
     let caps = study::defaults::ITERATION_CAPS;
     let build = builder(&s.scene);
-    let mut lines = Vec::new();
-    let mut series = Vec::new();
+    let mut all = Vec::new();
     for &method in &methods {
         let (rows, converged_seconds) = study::tolerance(
             &build,
@@ -782,7 +649,7 @@ fn tolerance(c: &Common) -> Result<()> {
             "seconds",
             "newton"
         );
-        for r in &rows {
+        for r in rows {
             let tol = r
                 .tolerance
                 .map_or("never".to_string(), |t| format!("{t:.0e}"));
@@ -794,66 +661,13 @@ fn tolerance(c: &Common) -> Result<()> {
                 r.newton_iterations,
                 r.status
             );
-            lines.push(vec![
-                method_label(&method),
-                Num(s.scene.dt).to_string(),
-                r.tolerance.map_or(String::new(), |t| Num(t).to_string()),
-                r.max_iterations.to_string(),
-                Num(r.error_final).to_string(),
-                Num(r.seconds).to_string(),
-                r.newton_iterations.to_string(),
-                r.status.to_string(),
-            ]);
+            all.push((method, r));
         }
-        let n = tolerances.len();
-        let prefix = if methods.len() > 1 {
-            format!("{}: ", method_label(&method))
-        } else {
-            String::new()
-        };
-        series.push(Series::line(
-            format!("{prefix}tolerance 1e-1 … 1e-9 m/s"),
-            rows[..n]
-                .iter()
-                .map(|r| (r.seconds, r.error_final))
-                .collect(),
-        ));
-        series.push(Series::line(
-            format!("{prefix}iteration cap 1, 2, 3, 5, 8"),
-            rows[n..]
-                .iter()
-                .map(|r| (r.seconds, r.error_final))
-                .collect(),
-        ));
     }
-    csv(
-        &s.out.join("tolerance.csv"),
-        "method,dt,tolerance,max_iterations,error_final,seconds,newton_iterations,status",
-        &lines,
-    )?;
-    Figure {
-        title: format!("solver error: {}", s.scene.name),
-        x_label: "wall time of the stepping (s)".into(),
-        y_label: "distance from the converged solution (m)".into(),
-        log_x: true,
-        log_y: true,
-        series,
-        legend: Legend::Outside,
-    }
-    .save(&s.out.join("tolerance"))?;
+    let table = report::tolerance_table(&all, s.scene.dt);
+    report::tolerance_outputs(&s.out, &table, &s.scene.name)?;
     say!("wrote {}/tolerance.{{csv,svg,png}}", s.out.display());
     Ok(())
-}
-
-/// `1.00`, `8.9`, `2.5e2`, `∞`: a ratio short enough for a cell.
-fn short(v: f64) -> String {
-    if !v.is_finite() {
-        "∞".into()
-    } else if v < 100.0 {
-        format!("{v:.2}")
-    } else {
-        format!("{v:.1e}")
-    }
 }
 
 /// The columns of `stability.csv`.
@@ -952,72 +766,7 @@ fn stability(out: &Path, methods: Option<&str>, shard: Option<&str>, jobs: usize
 
 /// `stability.{csv,svg,png}` from the whole table: a cell per case and method.
 fn finish_stability(out: &Path, m: &Manifest, table: &Table) -> Result<()> {
-    use stability::Verdict;
-    table.write(&out.join("stability.csv"))?;
-    let columns: Vec<String> = parse_methods(m.get("methods")?)?
-        .iter()
-        .map(method_label)
-        .collect();
-    let (case, method, outcome, step) = (
-        table.strings("case")?,
-        table.strings("method")?,
-        table.strings("outcome")?,
-        table.strings("step")?,
-    );
-    let (dt, ratio) = (table.numbers("dt")?, table.numbers("max_energy_ratio")?);
-    let mut rows: Vec<(String, f64)> = Vec::new();
-    for k in 0..case.len() {
-        if !rows.iter().any(|r| r.0 == case[k]) {
-            rows.push((case[k].to_string(), dt[k]));
-        }
-    }
-    let mut cells = Vec::new();
-    for (name, _) in &rows {
-        let mut row = Vec::new();
-        for label in &columns {
-            let k = (0..case.len())
-                .find(|&k| case[k] == name && method[k] == label)
-                .with_context(|| format!("stability: no row for case {name}, method {label}"))?;
-            let mut text = format!("E/E0 {}", short(ratio[k]));
-            if !step[k].is_empty() {
-                text.push_str(&format!("\nat step {}", step[k]));
-            }
-            row.push(Cell {
-                category: Verdict::ALL
-                    .iter()
-                    .position(|v| v.name() == outcome[k])
-                    .unwrap_or(0),
-                text,
-            });
-        }
-        cells.push(row);
-    }
-    let colours = [
-        [166, 219, 160],
-        [254, 224, 139],
-        [244, 109, 67],
-        [190, 190, 190],
-    ];
-    Grid {
-        title: "stability suite: outcome and largest E(t)/E(0) per method and case".into(),
-        rows: rows
-            .iter()
-            .map(|(name, dt)| format!("{name} (h = {dt:.0e} s)"))
-            .collect(),
-        columns,
-        cells,
-        categories: Verdict::ALL
-            .iter()
-            .zip(colours)
-            .map(|(v, c)| (v.name().to_string(), c))
-            .collect(),
-        note: format!(
-            "no gravity, no damping: the exact energy is constant; energy grew: max E/E0 > {}, blew up: > {} or non-finite",
-            stability::GREW,
-            stability::BLOW_UP
-        ),
-    }
-    .save(&out.join("stability"))?;
+    report::stability_outputs(out, table, &parse_methods(m.get("methods")?)?)?;
     say!("h_crit = 2/sqrt(lambda_max(M^-1 K)) at the initial state; wrote {}/stability.{{csv,svg,png}}", out.display());
     Ok(())
 }
@@ -1033,7 +782,7 @@ fn merge(shards: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
         first.clone()
     };
     let out = crate::ensure_dir(&out.unwrap_or(default))?;
-    let hosts = shard::hosts(&table)?;
+    let hosts = table.distinct("host")?;
     say!(
         "merged {} points of a {} study from {} host{} ({})",
         manifest.points,
