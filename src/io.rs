@@ -1,7 +1,7 @@
 //! Writing result files: one output-file type and one CSV quoting rule for everything the crate
 //! writes (states, statistics, study tables, reference solutions, frames).
 //!
-//! [`OutputFile`] appears under its name only when complete: it writes to `.NAME.partial`
+//! [`OutputFile`] appears under its name only when complete: it writes to `.NAME.PID.partial`
 //! beside the target and renames it on [`OutputFile::commit`], so a killed run never leaves a
 //! file that looks finished. Targets that are not regular files are written in place instead
 //! — a FIFO, a device, `/dev/stdout` — since renaming over them would replace the node (or
@@ -94,7 +94,9 @@ impl OutputFile {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let temp = path.with_file_name(format!(".{name}.partial"));
+        // The process id keeps two writers of one file (shards finishing a shared reference
+        // together) from writing into one temporary; the last rename wins, whole.
+        let temp = path.with_file_name(format!(".{name}.{}.partial", std::process::id()));
         let file = File::create(&temp).map_err(|e| named(&temp, "create", e))?;
         Ok(Self {
             target: Target::Atomic { temp, path },
@@ -386,7 +388,8 @@ mod tests {
             writeln!(f, "partial").unwrap();
             f.flush_rows().unwrap();
             assert_eq!(
-                std::fs::read_to_string(d.join(".x.csv.partial")).unwrap(),
+                std::fs::read_to_string(d.join(format!(".x.csv.{}.partial", std::process::id())))
+                    .unwrap(),
                 "partial\n"
             );
         }

@@ -607,6 +607,61 @@ fn three_shards_merged_equal_the_unsharded_study() {
     );
 }
 
+/// Shards started together, as a job array starts them, all compute the missing reference and
+/// finish together: each writes it under its own temporary name and renames it whole, so the
+/// cache ends with one complete reference and no temporary, and the merge has every point.
+#[test]
+fn shards_started_together_share_one_reference() {
+    let d = dir("shards-together");
+    let shard = |out: &str, i: usize| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_optistep"));
+        c.args([
+            "study",
+            "order",
+            "smooth-chain",
+            "--dts",
+            "0.02,0.01",
+            "--t-end",
+            "0.4",
+        ])
+        .arg("--out")
+        .arg(d.join(out))
+        .arg("--reference-cache")
+        .arg(d.join(format!("{out}-cache")))
+        .args(["--shard", &format!("{i}/3")])
+        .current_dir(scratch())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped());
+        c
+    };
+    // All three at once.
+    let running: Vec<_> = (1..=3)
+        .map(|i| shard("together", i).spawn().unwrap())
+        .collect();
+    for child in running {
+        let o = child.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let names: Vec<String> = std::fs::read_dir(d.join("together-cache"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+    assert!(names[0].starts_with("reference-") && names[0].ends_with(".csv"));
+    // One after another.
+    for i in 1..=3 {
+        let o = shard("in-turn", i).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    for out in ["together", "in-turn"] {
+        let o = optistep(&["study", "merge", d.join(out).to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let merged = table(&d.join("together/order.csv"));
+    assert_eq!(merged.len(), 1 + 2 * 6);
+    assert_eq!(merged, table(&d.join("in-turn/order.csv")));
+}
+
 #[test]
 fn out_dir_gets_a_preview_and_optionally_a_gif() {
     let d = dir("preview");
@@ -1070,7 +1125,7 @@ fn a_signal_keeps_what_was_computed() {
             .spawn()
             .unwrap();
         // The rows are flushed as each step completes: wait for three of them.
-        let partial = out.join(".stats.csv.partial");
+        let partial = out.join(format!(".stats.csv.{}.partial", child.id()));
         let start = std::time::Instant::now();
         while std::fs::read_to_string(&partial).map_or(0, |t| t.lines().count()) < 4 {
             assert!(start.elapsed().as_secs() < 60, "no rows appeared");
