@@ -464,6 +464,17 @@ fn study_commands_write_csv_and_plots() {
     );
 }
 
+/// A small order study of the smooth chain: two steps, 0.4 s.
+const ORDER_STUDY: [&str; 7] = [
+    "study",
+    "order",
+    "smooth-chain",
+    "--dts",
+    "0.02,0.01",
+    "--t-end",
+    "0.4",
+];
+
 /// The rows of a CSV file, header first, each field as written.
 fn table(path: &Path) -> Vec<Vec<String>> {
     optistep::io::parse_csv(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -546,19 +557,13 @@ fn three_shards_merged_equal_the_unsharded_study() {
 
     // Merging refuses what does not belong together, naming it.
     let order = d.join("order-shards");
-    let o = optistep(&[
-        "study",
-        "order",
-        "smooth-chain",
-        "--dts",
-        "0.02,0.01",
-        "--t-end",
-        "0.4",
-        "--out",
-        order.to_str().unwrap(),
-        "--shard",
-        "1/3",
-    ]);
+    let o = optistep(
+        &[
+            &ORDER_STUDY[..],
+            &["--out", order.to_str().unwrap(), "--shard", "1/3"],
+        ]
+        .concat(),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let merge = |dirs: &[&Path]| {
         let mut a = vec!["study", "merge"];
@@ -615,23 +620,15 @@ fn shards_started_together_share_one_reference() {
     let d = dir("shards-together");
     let shard = |out: &str, i: usize| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_optistep"));
-        c.args([
-            "study",
-            "order",
-            "smooth-chain",
-            "--dts",
-            "0.02,0.01",
-            "--t-end",
-            "0.4",
-        ])
-        .arg("--out")
-        .arg(d.join(out))
-        .arg("--reference-cache")
-        .arg(d.join(format!("{out}-cache")))
-        .args(["--shard", &format!("{i}/3")])
-        .current_dir(scratch())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped());
+        c.args(ORDER_STUDY)
+            .arg("--out")
+            .arg(d.join(out))
+            .arg("--reference-cache")
+            .arg(d.join(format!("{out}-cache")))
+            .args(["--shard", &format!("{i}/3")])
+            .current_dir(scratch())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
         c
     };
     // All three at once.

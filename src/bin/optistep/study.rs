@@ -144,6 +144,51 @@ struct Setup {
     jobs: usize,
 }
 
+impl Setup {
+    /// Every method × step, methods outermost: the points of a sweep, in the one-machine order.
+    fn points(&self) -> Vec<(Method, f64)> {
+        self.methods
+            .iter()
+            .flat_map(|&m| self.dts.iter().map(move |&h| (m, h)))
+            .collect()
+    }
+
+    /// The manifest of a sweep of this setup: its key hashes the scene's fingerprint, the
+    /// methods, steps and end time, and `settings` (what else decides the study's numbers);
+    /// its meta holds the scene's name, the end time, the methods as given, and `meta`.
+    fn manifest<const N: usize>(
+        &self,
+        study: &str,
+        settings: &str,
+        points: usize,
+        meta: [(&str, String); N],
+    ) -> Manifest {
+        let key = format!(
+            "{study} {:016x} {:?} {:?} {:e} {settings}",
+            self.scene.fingerprint(),
+            self.methods,
+            self.dts,
+            self.t_end
+        );
+        let common = [
+            ("scene", self.scene.name.clone()),
+            ("t_end", Num(self.t_end).to_string()),
+            ("methods", self.method_specs.clone()),
+        ];
+        Manifest {
+            study: study.into(),
+            stem: study.replace('-', "_"),
+            key: study_key(&key),
+            points,
+            meta: common
+                .into_iter()
+                .chain(meta)
+                .map(|(k, v)| (k.to_string(), v))
+                .collect(),
+        }
+    }
+}
+
 fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
     let scene = crate::load_scene(&c.scene, &c.overrides)?;
     let method_specs = c.methods.as_deref().unwrap_or(default_methods).to_string();
@@ -300,11 +345,7 @@ fn work_precision(c: &Common) -> Result<()> {
         .reference_dt
         .unwrap_or_else(|| study::defaults::work_precision_reference_dt(&s.dts));
     let frames = study::defaults::work_precision_frames(s.t_end, &s.dts, dt_ref);
-    let points: Vec<(Method, f64)> = s
-        .methods
-        .iter()
-        .flat_map(|&m| s.dts.iter().map(move |&h| (m, h)))
-        .collect();
+    let points = s.points();
     let runs = mine(points.len(), s.shard);
     if s.jobs > 1 {
         say!("--jobs {}: the reference runs in parallel; the timed runs go one at a time, so their times compare", s.jobs);
@@ -350,27 +391,12 @@ fn work_precision(c: &Common) -> Result<()> {
         }
     }
     let table = report::work_precision_table(&rows, &host);
-    let manifest = Manifest {
-        study: "work-precision".into(),
-        stem: "work_precision".into(),
-        key: study_key(&format!(
-            "work-precision {:016x} {:?} {:?} {:e} {frames} {dt_ref:e} {}",
-            s.scene.fingerprint(),
-            s.methods,
-            s.dts,
-            s.t_end,
-            c.repeats
-        )),
-        points: points.len(),
-        meta: [
-            ("scene", s.scene.name.clone()),
-            ("t_end", Num(s.t_end).to_string()),
-            ("frames", frames.to_string()),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect(),
-    };
+    let manifest = s.manifest(
+        "work-precision",
+        &format!("{frames} {dt_ref:e} {}", c.repeats),
+        points.len(),
+        [("frames", frames.to_string())],
+    );
     emit(
         &s.out,
         &manifest,
@@ -407,11 +433,7 @@ fn order(c: &Common) -> Result<()> {
         .unwrap_or_else(|| study::defaults::order_reference_dt(&s.dts));
     let r = reference(&s, dt_ref, 1)?;
     let build = builder(&s.scene);
-    let points: Vec<(Method, f64)> = s
-        .methods
-        .iter()
-        .flat_map(|&m| s.dts.iter().map(move |&h| (m, h)))
-        .collect();
+    let points = s.points();
     let runs = mine(points.len(), s.shard);
     // Errors only, no times: the points may run side by side.
     let rows = study::parallel_map(&runs, s.jobs, |&k| {
@@ -420,27 +442,12 @@ fn order(c: &Common) -> Result<()> {
     });
     let rows: Vec<_> = rows.into_iter().flatten().collect();
     let table = report::order_table(&rows, &study::host_name());
-    let manifest = Manifest {
-        study: "order".into(),
-        stem: "order".into(),
-        key: study_key(&format!(
-            "order {:016x} {:?} {:?} {:e} {dt_ref:e}",
-            s.scene.fingerprint(),
-            s.methods,
-            s.dts,
-            s.t_end
-        )),
-        points: points.len(),
-        meta: [
-            ("scene", s.scene.name.clone()),
-            ("t_end", Num(s.t_end).to_string()),
-            ("methods", s.method_specs.clone()),
-            ("reference_error", Num(r.estimated_error).to_string()),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect(),
-    };
+    let manifest = s.manifest(
+        "order",
+        &format!("{dt_ref:e}"),
+        points.len(),
+        [("reference_error", Num(r.estimated_error).to_string())],
+    );
     emit(&s.out, &manifest, s.shard, table, &runs, finish_order)
 }
 
