@@ -283,7 +283,11 @@ fn damped_and_trust_region_newton_converge_superlinearly() {
     for k in 3..sys.positions.len() {
         sys.positions[k] *= 1.3;
     }
-    for hessian in [HessianStrategy::Levenberg, HessianStrategy::TrustRegion] {
+    for hessian in [
+        HessianStrategy::Levenberg,
+        HessianStrategy::TrustRegion,
+        HessianStrategy::Progressive,
+    ] {
         let settings = SolverSettings {
             hessian,
             tolerance: 1e-12,
@@ -307,6 +311,66 @@ fn damped_and_trust_region_newton_converge_superlinearly() {
         let q = (resolved[n - 1] / resolved[n - 2]).ln() / (resolved[n - 2] / resolved[n - 3]).ln();
         assert!(q > 1.5, "{hessian:?}: observed order {q:.2}; {g:?}");
     }
+}
+
+/// `progressive` never shifts: on a buckling cloth (compressed springs, an indefinite true
+/// Hessian) each iteration factorises either the true Hessian or the projected one, never
+/// `H + μM`; once the true one fails it is not tried again until a full step near convergence,
+/// so only those retries cost a second factorisation; `g` never rises, and the cloth stays
+/// with `adaptive`'s.
+#[test]
+fn progressive_newton_never_shifts_and_retries_the_true_hessian_only_near_the_end() {
+    use optistep::scene::{builtin, Scene};
+    let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
+    scene.set_resolution(32).unwrap();
+    let run = |hessian| {
+        let mut s = scene.clone();
+        s.solver.hessian = hessian;
+        s.solver.record_history = true;
+        let mut sim = s.simulation().unwrap();
+        let stats: Vec<_> = (0..30).map(|_| sim.step().unwrap()).collect();
+        (stats, sim.system().positions.clone())
+    };
+    let (progressive, x) = run(HessianStrategy::Progressive);
+    let (adaptive, x_adaptive) = run(HessianStrategy::Adaptive);
+    let total = |s: &[optistep::solver::StepStats],
+                 f: fn(&optistep::solver::StepStats) -> usize| {
+        s.iter().map(f).sum::<usize>()
+    };
+    assert_eq!(total(&progressive, |s| s.regularizations), 0);
+    let projected = total(&progressive, |s| s.projections);
+    assert!(
+        projected > 0,
+        "the cloth buckles: some iterations must project"
+    );
+    // Every factorisation is one iteration's, plus one per failed attempt at the true Hessian,
+    // and such attempts follow only a full step within 100 tolerances (or a step's start).
+    let (its, facts) = (
+        total(&progressive, |s| s.newton_iterations),
+        total(&progressive, |s| s.numeric_factorizations),
+    );
+    assert!(
+        facts < its + projected,
+        "{facts} factorisations for {its} iterations"
+    );
+    for s in progressive.iter().chain(&adaptive) {
+        assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
+        let e: Vec<f64> = s.history.iter().map(|r| r.energy).collect();
+        // Robust Armijo may accept a change below round-off, 1e-12 |g|.
+        let rose = e
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            rose <= 1e-12 * e[0].abs(),
+            "g rose by {rose:e} in step {}",
+            s.step
+        );
+    }
+    // A buckling cloth may pick another of its nearly equal minima; over 30 steps the two
+    // stay within a few millimetres.
+    let d = common::max_diff(&x, &x_adaptive);
+    assert!(d < 5e-3, "{d:e}");
 }
 
 /// The warm start does cheap quasi-Newton iterations before Newton, counted apart from Newton's,

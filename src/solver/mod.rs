@@ -54,16 +54,23 @@ pub enum HessianStrategy {
     /// The true Hessian plus `λ M/(c h²)`, `λ` driven by the ratio of actual to predicted
     /// decrease and kept across iterations and steps (Levenberg–Marquardt).
     Levenberg,
+    /// The true Hessian when it factorises unshifted, the projected one when it does not —
+    /// and, once the true one has failed, the projected one until a full step is accepted
+    /// (progressively projected Newton): no shift ever damps a direction, no iteration pays
+    /// for a factorisation that is known to fail, and near a minimum (where `∇²g` is positive
+    /// definite) Newton is exact and converges quadratically.
+    Progressive,
 }
 
 impl HessianStrategy {
     /// Every strategy.
-    pub const ALL: [HessianStrategy; 5] = [
+    pub const ALL: [HessianStrategy; 6] = [
         HessianStrategy::Projected,
         HessianStrategy::Exact,
         HessianStrategy::Adaptive,
         HessianStrategy::TrustRegion,
         HessianStrategy::Levenberg,
+        HessianStrategy::Progressive,
     ];
 
     /// Scene-file name.
@@ -74,10 +81,11 @@ impl HessianStrategy {
             HessianStrategy::Adaptive => "adaptive",
             HessianStrategy::TrustRegion => "trust-region",
             HessianStrategy::Levenberg => "levenberg-marquardt",
+            HessianStrategy::Progressive => "progressive",
         }
     }
 
-    /// Parses `projected`, `exact` or `adaptive`.
+    /// Parses a scene-file name ([`HessianStrategy::name`]).
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|s| s.name() == name)
     }

@@ -78,6 +78,9 @@ pub struct NewtonCache {
     warm: Option<super::warm_start::WarmStart>,
     /// Levenberg–Marquardt's damping
     pub(super) lm: super::levenberg::Damping,
+    /// `progressive`: the true Hessian failed to factorise and no full step has been taken
+    /// since
+    exact_failed: bool,
 }
 
 impl NewtonCache {
@@ -142,7 +145,8 @@ impl NewtonCache {
             HessianStrategy::Exact
             | HessianStrategy::Adaptive
             | HessianStrategy::TrustRegion
-            | HessianStrategy::Levenberg => HessianMode::Exact,
+            | HessianStrategy::Levenberg
+            | HessianStrategy::Progressive => HessianMode::Exact,
         };
         self.assemble_mode(ip, y, mode, settings, stats)
     }
@@ -378,6 +382,10 @@ impl NewtonCache {
     }
 }
 
+/// `progressive` tries the true Hessian again after a full step this close to converging (in
+/// units of the tolerance).
+const PROGRESSIVE_NEAR: f64 = 100.0;
+
 /// Newton–Raphson with a line search on the incremental potential: see the
 /// [module docs](crate::solver). Run it through argmin's `Executor`, or let
 /// [`crate::Simulation`] do so.
@@ -515,10 +523,22 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             return Ok((state.param(y).cost(cost), None));
         }
 
-        if let Err(reason) = self
-            .cache
-            .assemble(ip, y.as_slice(), &self.settings, &mut self.stats)
-        {
+        let progressive = self.settings.hessian == HessianStrategy::Progressive;
+        let try_exact = !(progressive && self.cache.exact_failed);
+        let assembled = if try_exact {
+            self.cache
+                .assemble(ip, y.as_slice(), &self.settings, &mut self.stats)
+        } else {
+            self.stats.projections += 1;
+            self.cache.assemble_mode(
+                ip,
+                y.as_slice(),
+                self.settings.filter.mode(),
+                &self.settings,
+                &mut self.stats,
+            )
+        };
+        if let Err(reason) = assembled {
             self.outcome = Some(Err(Failure::LinearSolver(reason)));
             return Ok((state.param(y).cost(cost), None));
         }
@@ -546,6 +566,38 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                             self.outcome = Some(Err(Failure::LinearSolver(reason)));
                             return Ok((state.param(y).cost(cost), None));
                         }
+                        self.cache.direction(ip, &grad, &mut self.stats)
+                    }
+                }
+            }
+            HessianStrategy::Progressive => {
+                // Unshifted: μ = 0 only.
+                self.cache.last_mu = 0.0;
+                let exact = if try_exact {
+                    self.cache
+                        .regularised_direction(ip, &grad, 0.0, &mut self.stats)
+                } else {
+                    None
+                };
+                match exact {
+                    Some(d) => d,
+                    None => {
+                        if try_exact {
+                            self.cache.exact_failed = true;
+                            self.stats.projections += 1;
+                            let r = self.cache.assemble_mode(
+                                ip,
+                                y.as_slice(),
+                                self.settings.filter.mode(),
+                                &self.settings,
+                                &mut self.stats,
+                            );
+                            if let Err(reason) = r {
+                                self.outcome = Some(Err(Failure::LinearSolver(reason)));
+                                return Ok((state.param(y).cost(cost), None));
+                            }
+                        }
+                        self.cache.last_mu = 0.0;
                         self.cache.direction(ip, &grad, &mut self.stats)
                     }
                 }
@@ -652,6 +704,14 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 if let Some(direction) = &trust {
                     self.cache
                         .update_radius(direction, alpha, cost - c_new, cost);
+                }
+                // A full step: the projected model was good enough to trust; try the true
+                // Hessian again.
+                if progressive
+                    && alpha >= 1.0
+                    && residual < PROGRESSIVE_NEAR * self.settings.tolerance
+                {
+                    self.cache.exact_failed = false;
                 }
                 self.previous_step = Some(&y_new - &y);
                 self.gradient = gradient;

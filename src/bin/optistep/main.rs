@@ -69,7 +69,7 @@ pub struct Overrides {
     /// Newton iteration cap per step
     #[arg(long = "max-iterations", allow_negative_numbers = true)]
     pub max_iterations: Option<i64>,
-    /// Hessian strategy (projected, exact, adaptive)
+    /// Hessian strategy (adaptive, projected, exact, levenberg-marquardt, trust-region, progressive)
     #[arg(long)]
     pub hessian: Option<String>,
     /// what to do with an unconverged step (error, accept)

@@ -1,0 +1,168 @@
+//! Which solver settings should be the default (issue 10's rule): every variant on the scenes
+//! users feel — the benchmark cloth at N = 32, 64, 81, `stiff-cloth-1000`, `cloth-sphere` and
+//! `shell-sphere` at resolution 48, and a held-out drape (`tablecloth`) — with the scene's own
+//! tolerance and the default cap of 100 iterations (a step that hits it fails the variant on
+//! that scene), and the stability suite's verdicts under each variant. Per scene and variant:
+//! Newton iterations, factorisations (failed ones included) and milliseconds per step, the
+//! closest approach to a collider in units of d̂, and the total time. The default should be the
+//! variant with the least total time among those that converge everywhere and keep every
+//! stability verdict of the current default.
+//!
+//!     cargo run --release --example solver_defaults [-- VARIANT,… [SCENE,…]]
+//!
+//! Variants are `[solver]` settings written as `hessian[+key=value…]`, e.g.
+//! `adaptive`, `projected`, `levenberg-marquardt`, `trust-region+preconditioner=shifted`,
+//! `projected+filter=absolute`. Scenes are `bench-32`, `bench-64`, `bench-81`,
+//! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth`. Hours on two cores
+//! for everything; name a subset to measure one question.
+
+use optistep::integrator::Method;
+use optistep::scene::{Scene, SolverKeys};
+use optistep::solver::{SolverSettings, StepStatus};
+use optistep::study::stability;
+use std::time::Instant;
+
+/// A scene of the comparison: a built-in, maybe at another resolution.
+fn scene(name: &str) -> Result<Scene, Box<dyn std::error::Error>> {
+    let (base, resolution) = match name {
+        "bench-32" => ("bench-cloth", Some(32)),
+        "bench-64" => ("bench-cloth", Some(64)),
+        "bench-81" => ("bench-cloth", Some(81)),
+        "cloth-sphere-48" => ("cloth-sphere", Some(48)),
+        "shell-sphere-48" => ("shell-sphere", Some(48)),
+        other => (other, None),
+    };
+    let mut s = Scene::builtin(base).ok_or(format!("no scene {base}"))??;
+    if let Some(r) = resolution {
+        s.set_resolution(r)?;
+    }
+    Ok(s)
+}
+
+/// `hessian+key=value+…` applied to `settings` through the scene-file keys.
+fn variant(
+    spec: &str,
+    settings: &SolverSettings,
+) -> Result<SolverSettings, Box<dyn std::error::Error>> {
+    let mut parts = spec.split('+');
+    let mut keys = SolverKeys {
+        hessian: parts.next().map(str::to_string),
+        ..Default::default()
+    };
+    for kv in parts {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or(format!("`{kv}`: expected key=value"))?;
+        match k {
+            "filter" => keys.filter = Some(v.into()),
+            "preconditioner" => keys.preconditioner = Some(v.into()),
+            "warm_start" => keys.warm_start = Some(v.parse()?),
+            "initial_guess" => keys.initial_guess = Some(v.into()),
+            "ordering" => keys.ordering = Some(v.into()),
+            "refactor_after" => keys.refactor_after = Some(v.parse()?),
+            "line_search" => keys.line_search = Some(v.into()),
+            _ => return Err(format!("`{k}`: not a key this sweep sets").into()),
+        }
+    }
+    let mut s = settings.clone();
+    keys.apply(&mut s)?;
+    s.validate()?;
+    Ok(s)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let variants: Vec<String> = args
+        .next()
+        .unwrap_or_else(|| "adaptive,projected,levenberg-marquardt,trust-region".into())
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let scenes: Vec<String> = args
+        .next()
+        .unwrap_or_else(|| {
+            "bench-32,bench-64,bench-81,stiff-cloth-1000,cloth-sphere-48,shell-sphere-48,tablecloth"
+                .into()
+        })
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    println!(
+        "{:<34} {:<17} {:>8} {:>8} {:>9} {:>10} {:>9}  outcome",
+        "variant", "scene", "its/step", "fact/st", "max its", "ms/step", "gap/d̂"
+    );
+    for v in &variants {
+        let mut total = 0.0;
+        let mut failed = Vec::new();
+        for name in &scenes {
+            let mut s = scene(name)?;
+            // The default cap for all; the scene's own tolerance.
+            s.solver = variant(v, &s.solver)?;
+            s.solver.max_iterations = SolverSettings::default().max_iterations;
+            let mut sim = s.simulation()?;
+            let (mut its, mut fact, mut worst) = (0usize, 0usize, 0usize);
+            let mut gap = f64::INFINITY;
+            let mut outcome = "converged".to_string();
+            let start = Instant::now();
+            let mut done = 0;
+            for _ in 0..s.steps {
+                match sim.step() {
+                    Ok(st) => {
+                        its += st.newton_iterations;
+                        fact += st.numeric_factorizations;
+                        worst = worst.max(st.newton_iterations);
+                        if let StepStatus::Unconverged(why) = &st.status {
+                            outcome = format!("step {} unconverged: {why}", st.step);
+                        }
+                    }
+                    Err(e) => {
+                        outcome = format!("failed: {e}");
+                        break;
+                    }
+                }
+                done += 1;
+                if let Some(g) = s.closest_collider_distance(&sim.system().positions, sim.time()) {
+                    gap = gap.min(g);
+                }
+            }
+            let wall = start.elapsed().as_secs_f64();
+            total += wall;
+            if outcome != "converged" {
+                failed.push(name.clone());
+            }
+            let n = done.max(1) as f64;
+            println!(
+                "{:<34} {:<17} {:>8.1} {:>8.1} {:>9} {:>10.1} {:>9.2e}  {}",
+                v,
+                name,
+                its as f64 / n,
+                fact as f64 / n,
+                worst,
+                1e3 * wall / n,
+                gap / s.contact.distance,
+                outcome
+            );
+        }
+        // The stability suite under this variant, its generous cap as in `study stability`.
+        let settings = SolverSettings {
+            max_iterations: 1000,
+            ..variant(v, &SolverSettings::default())?
+        };
+        let mut verdicts = Vec::new();
+        for case in stability::suite()? {
+            for m in [Method::BackwardEuler, Method::Bdf2] {
+                let o = stability::run_case(&case, m, &settings);
+                if o.verdict != stability::Verdict::Stable {
+                    verdicts.push(format!("{} / {}: {}", case.name, m.name(), o.verdict));
+                }
+            }
+        }
+        println!(
+            "{v}: total {total:.1} s over {} scenes; failed on {:?}; stability (BE, BDF2) not stable: {:?}\n",
+            scenes.len(),
+            failed,
+            verdicts
+        );
+    }
+    Ok(())
+}
