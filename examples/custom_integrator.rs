@@ -23,6 +23,8 @@ use optistep::Simulation;
 struct Bdf3 {
     /// `(x, v)` of the last steps, newest last (at most three)
     history: Vec<(Vec<f64>, Vec<f64>)>,
+    /// (xⁿ, vⁿ) of the step being taken, kept on commit
+    staged: Option<(Vec<f64>, Vec<f64>)>,
     /// the plan in progress: `(s, v-weight)` for BDF3, or `None` for a trapezoid step
     bdf: Option<Vec<f64>>,
 }
@@ -91,9 +93,16 @@ impl Integrator for Bdf3 {
                 }
             }
         }
-        self.history.push((input.x.to_vec(), input.v.to_vec()));
-        if self.history.len() > 2 {
-            self.history.remove(0);
+        self.staged = Some((input.x.to_vec(), input.v.to_vec()));
+    }
+
+    /// History moves on only with an accepted step.
+    fn commit(&mut self) {
+        if let Some(s) = self.staged.take() {
+            self.history.push(s);
+            if self.history.len() > 2 {
+                self.history.remove(0);
+            }
         }
     }
 }

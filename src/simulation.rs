@@ -188,6 +188,8 @@ impl Simulation {
             inverse_mass: &self.inverse_mass,
         };
         let plan = self.integrator.plan(&input, &mut force);
+        // Kept only if the step is accepted, like the integrator's history.
+        let mut correction = self.correction.clone();
         let mut stats = StepStats {
             step,
             ..Default::default()
@@ -341,7 +343,7 @@ impl Simulation {
                         }
                     }
                 }
-                self.correction = Some(y.iter().zip(ip.predictor()).map(|(y, p)| y - p).collect());
+                correction = Some(y.iter().zip(ip.predictor()).map(|(y, p)| y - p).collect());
                 let mut y_full = x0.clone();
                 self.dof_map.scatter(y.as_slice(), &mut y_full);
                 let mut x1 = vec![0.0; x0.len()];
@@ -392,6 +394,8 @@ impl Simulation {
             (self.system.positions, self.system.velocities) = previous;
             return Err(e);
         }
+        self.integrator.commit();
+        self.correction = correction;
         self.steps_taken = step;
         self.time = step as f64 * h;
         stats.time = self.time;

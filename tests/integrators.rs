@@ -366,3 +366,84 @@ fn newmark_quarter_half_is_the_trapezoid_rule() {
     assert!(common::max_diff(&a.system().positions, &b.system().positions) < 1e-9);
     assert!(common::max_diff(&a.system().velocities, &b.system().velocities) < 1e-7);
 }
+
+/// A term with no energy that fails once, at its `at`-th evaluation (counting from 1), as a
+/// Python callback raising once would; the failure is cleared when the next step begins.
+/// `calls` is shared with the test.
+struct FailsOnce {
+    at: usize,
+    calls: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    failed: std::sync::atomic::AtomicBool,
+}
+
+impl Energy for FailsOnce {
+    fn name(&self) -> &str {
+        "fails-once"
+    }
+    fn energy(&self, _x: &[f64]) -> f64 {
+        let n = 1 + self.calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if n == self.at {
+            self.failed.store(true, std::sync::atomic::Ordering::SeqCst);
+            f64::NAN
+        } else {
+            0.0
+        }
+    }
+    fn add_gradient(&self, _x: &[f64], _grad: &mut [f64]) {}
+    fn add_hessian(&self, _x: &[f64], _mode: HessianMode, _out: &mut HessianTriplets) {}
+    fn begin_step(&mut self, _step: &optistep::energy::StepContext) {
+        self.failed
+            .store(false, std::sync::atomic::Ordering::SeqCst);
+    }
+    fn failure(&self) -> Option<String> {
+        self.failed
+            .load(std::sync::atomic::Ordering::SeqCst)
+            .then(|| "raised once".to_string())
+    }
+}
+
+/// A step that fails after its solve — here at the energy of the new state, the last thing a
+/// step evaluates — leaves everything as it was: retried, the run goes on exactly as one that
+/// never failed. BDF2 keeps its history, and the extrapolated guess its correction, only once
+/// a step is accepted (before the commit hook, BDF2's history moved on with the failed step).
+#[test]
+fn a_step_failing_after_its_rebuild_leaves_the_rules_history_alone() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Arc;
+    let (sys, springs) = common::chain(5, 300.0, 0.2, 0.1, 0.1);
+    let settings = SolverSettings {
+        initial_guess: optistep::solver::InitialGuess::Extrapolated,
+        ..Default::default()
+    };
+    for method in [Method::Bdf2, Method::BackwardEuler] {
+        // Six steps; the term fails at its `fail_at`-th evaluation. Returns the end state, the
+        // failures, and the evaluations counted at the end of each accepted step.
+        let run = |fail_at: usize| {
+            let calls = Arc::new(AtomicUsize::new(0));
+            let mut energy = common::energy(&sys, &springs, Some([0.0, -9.81, 0.0]));
+            energy.push(FailsOnce {
+                at: fail_at,
+                calls: calls.clone(),
+                failed: Default::default(),
+            });
+            let mut sim =
+                optistep::Simulation::new(sys.clone(), energy, method, 0.02, settings.clone())
+                    .unwrap();
+            let (mut failures, mut counts) = (0, Vec::new());
+            while sim.steps_taken() < 6 {
+                match sim.step() {
+                    Ok(_) => counts.push(calls.load(Ordering::SeqCst)),
+                    Err(optistep::StepError::Energy { .. }) => failures += 1,
+                    Err(e) => panic!("{e}"),
+                }
+            }
+            (sim.system().positions.clone(), failures, counts)
+        };
+        let (clean, none, counts) = run(usize::MAX);
+        assert_eq!(none, 0);
+        // The last evaluation of step 3 is the energy of its new state, after the rebuild.
+        let (retried, failures, _) = run(counts[2]);
+        assert_eq!(failures, 1, "{method:?}: step 3 must have failed once");
+        assert_eq!(retried, clean, "{method:?}");
+    }
+}

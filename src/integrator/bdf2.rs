@@ -19,6 +19,8 @@ use super::{ForceFn, Integrator, Plan, StepInput};
 pub struct Bdf2 {
     /// (xⁿ⁻¹, vⁿ⁻¹, h of that step)
     previous: Option<(Vec<f64>, Vec<f64>, f64)>,
+    /// the history the last rebuild staged, kept on commit
+    staged: Option<(Vec<f64>, Vec<f64>, f64)>,
     /// whether the current plan is the backward-Euler start
     starting: bool,
 }
@@ -93,6 +95,12 @@ impl Integrator for Bdf2 {
                 }
             }
         }
-        self.previous = Some((input.x.to_vec(), input.v.to_vec(), h));
+        self.staged = Some((input.x.to_vec(), input.v.to_vec(), h));
+    }
+
+    fn commit(&mut self) {
+        if let Some(s) = self.staged.take() {
+            self.previous = Some(s);
+        }
     }
 }

@@ -77,9 +77,15 @@ pub trait Integrator: Send {
     fn plan(&mut self, input: &StepInput, force: &mut ForceFn) -> Plan;
 
     /// Rebuilds `(xⁿ⁺¹, vⁿ⁺¹)` from the minimiser `y` (full length) of an implicit plan, writing
-    /// into `x_new`, `v_new`, and records any history the rule keeps. Only called after an
-    /// implicit plan whose minimisation succeeded.
+    /// into `x_new`, `v_new`; history the rule keeps is staged here and kept only on
+    /// [`Integrator::commit`]. Only called after an implicit plan whose minimisation succeeded.
     fn rebuild(&mut self, input: &StepInput, y: &[f64], x_new: &mut [f64], v_new: &mut [f64]);
+
+    /// The step is accepted — every check after the rebuild passed and the state has moved:
+    /// history staged by [`Integrator::rebuild`] becomes the rule's. A step that fails after
+    /// its rebuild is never committed, so the next attempt plans from the same history.
+    /// Rules without history need not implement it.
+    fn commit(&mut self) {}
 }
 
 /// Checks a time step `h`: finite and positive. The one place this is checked; the error names
