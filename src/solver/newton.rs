@@ -151,6 +151,19 @@ impl NewtonCache {
         self.assemble_mode(ip, y, mode, settings, stats)
     }
 
+    /// Assembles `H(y)` with every element Hessian filtered to positive semi-definite
+    /// ([`SolverSettings::filter`]) in place of the exact one, counting a projection.
+    pub(crate) fn assemble_projected(
+        &mut self,
+        ip: &IncrementalPotential,
+        y: &[f64],
+        settings: &SolverSettings,
+        stats: &mut StepStats,
+    ) -> Result<(), String> {
+        stats.projections += 1;
+        self.assemble_mode(ip, y, settings.filter.mode(), settings, stats)
+    }
+
     /// Assembles `H(y)` with the element Hessians of `mode`, timing the assembly under
     /// `assembly` and a symbolic analysis, when the pattern is new, under `factorization`
     /// (each once: the stages of [`StepStats::timings`] never overlap).
@@ -529,14 +542,8 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             self.cache
                 .assemble(ip, y.as_slice(), &self.settings, &mut self.stats)
         } else {
-            self.stats.projections += 1;
-            self.cache.assemble_mode(
-                ip,
-                y.as_slice(),
-                self.settings.filter.mode(),
-                &self.settings,
-                &mut self.stats,
-            )
+            self.cache
+                .assemble_projected(ip, y.as_slice(), &self.settings, &mut self.stats)
         };
         if let Err(reason) = assembled {
             self.outcome = Some(Err(Failure::LinearSolver(reason)));
@@ -554,11 +561,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     None => {
                         // Too indefinite for a small shift: this iteration uses the projected
                         // Hessian instead.
-                        self.stats.projections += 1;
-                        let r = self.cache.assemble_mode(
+                        let r = self.cache.assemble_projected(
                             ip,
                             y.as_slice(),
-                            self.settings.filter.mode(),
                             &self.settings,
                             &mut self.stats,
                         );
@@ -584,11 +589,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     None => {
                         if try_exact {
                             self.cache.exact_failed = true;
-                            self.stats.projections += 1;
-                            let r = self.cache.assemble_mode(
+                            let r = self.cache.assemble_projected(
                                 ip,
                                 y.as_slice(),
-                                self.settings.filter.mode(),
                                 &self.settings,
                                 &mut self.stats,
                             );
