@@ -373,6 +373,57 @@ fn progressive_newton_never_shifts_and_retries_the_true_hessian_only_near_the_en
     assert!(d < 5e-3, "{d:e}");
 }
 
+/// Chord steps (`reuse_factor`): after a full Newton step up to N iterations solve with its
+/// factor instead of assembling and factorising; every iteration either factorises or reuses,
+/// `g` never rises, the steps end where plain Newton's end (within the criterion), and the
+/// benchmark cloth pays fewer factorisations for them.
+#[test]
+fn chord_steps_reuse_the_factor_and_end_at_the_same_steps() {
+    use optistep::scene::{builtin, Scene};
+    let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
+    scene.set_resolution(24).unwrap();
+    scene.solver.tolerance = 1e-7;
+    let run = |reuse| {
+        let mut s = scene.clone();
+        s.solver.reuse_factor = reuse;
+        s.solver.record_history = true;
+        let mut sim = s.simulation().unwrap();
+        let stats: Vec<_> = (0..8).map(|_| sim.step().unwrap()).collect();
+        (stats, sim.system().positions.clone())
+    };
+    let (plain, x_plain) = run(0);
+    let (chord, x_chord) = run(3);
+    let sum = |s: &[optistep::solver::StepStats], f: fn(&optistep::solver::StepStats) -> usize| {
+        s.iter().map(f).sum::<usize>()
+    };
+    assert_eq!(sum(&plain, |s| s.reused_factorizations), 0);
+    let reused = sum(&chord, |s| s.reused_factorizations);
+    assert!(reused > 0);
+    for s in &chord {
+        assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
+        // An iteration factorises (once, or more while shifting) or reuses; none does neither.
+        assert!(s.newton_iterations <= s.numeric_factorizations + s.reused_factorizations);
+        let e: Vec<f64> = s.history.iter().map(|r| r.energy).collect();
+        let rose = e
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            rose <= 1e-12 * e[0].abs(),
+            "g rose by {rose:e} in step {}",
+            s.step
+        );
+    }
+    assert!(
+        sum(&chord, |s| s.numeric_factorizations) < sum(&plain, |s| s.numeric_factorizations),
+        "chord steps must save factorisations"
+    );
+    // Both converge each step to ‖Δx‖∞/h < 1e-7 m/s, i.e. within ~tolerance·h of the step's
+    // minimiser: over 8 steps they agree to that (measured 1.4e-11 m).
+    let d = common::max_diff(&x_plain, &x_chord);
+    assert!(d < scene.solver.tolerance * scene.dt, "{d:e}");
+}
+
 /// The warm start does cheap quasi-Newton iterations before Newton, counted apart from Newton's,
 /// and the step still ends where Newton alone ends (within the criterion).
 #[test]

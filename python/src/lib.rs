@@ -887,6 +887,7 @@ fn stats_dict<'py>(py: Python<'py>, s: &StepStats) -> PyResult<Bound<'py, PyDict
     d.set_item("numeric_factorizations", s.numeric_factorizations)?;
     d.set_item("solves", s.solves)?;
     d.set_item("inner_iterations", s.inner_iterations)?;
+    d.set_item("reused_factorizations", s.reused_factorizations)?;
     d.set_item("warm_start_iterations", s.warm_start_iterations)?;
     d.set_item("regularizations", s.regularizations)?;
     d.set_item("projections", s.projections)?;

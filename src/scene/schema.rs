@@ -145,6 +145,8 @@ pub struct SolverKeys {
     pub filter: Option<String>,
     /// `warm_start`
     pub warm_start: Option<i64>,
+    /// `reuse_factor`
+    pub reuse_factor: Option<i64>,
     /// `preconditioner` (trust-region)
     pub preconditioner: Option<String>,
     /// `ordering`
@@ -491,6 +493,11 @@ impl SolverKeys {
         }
         if let Some(t) = self.inner_tolerance {
             s.inner_tolerance = t;
+        }
+        if let Some(n) = self.reuse_factor {
+            s.reuse_factor = usize::try_from(n).map_err(|_| {
+                super::error::field("solver.reuse_factor", format!("must be >= 0, got {n}"))
+            })?;
         }
         if let Some(n) = self.warm_start {
             s.warm_start = usize::try_from(n).map_err(|_| {

@@ -303,6 +303,9 @@ pub struct SolverSettings {
     pub filter: Filter,
     /// L-BFGS iterations with the terms' constant rest stiffness before Newton (0: none)
     pub warm_start: usize,
+    /// After a full Newton step, up to this many further iterations reuse its factor (chord
+    /// steps: `d = −F⁻¹∇g`, one solve each instead of an assembly and a factorisation; 0: none)
+    pub reuse_factor: usize,
     /// `trust-region`: the matrix factorised as preconditioner (default projected)
     pub preconditioner: Preconditioner,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
@@ -326,6 +329,7 @@ impl Default for SolverSettings {
             inner_tolerance: 1e-3,
             filter: Filter::Clamp,
             warm_start: 0,
+            reuse_factor: 0,
             preconditioner: Preconditioner::Projected,
             ordering: ordering::Ordering::Amd,
         }

@@ -320,6 +320,25 @@ impl NewtonCache {
         found
     }
 
+    /// `−F⁻¹∇g` with the factor `F` of the last factorisation, if there is one and the
+    /// direction descends: a chord step of modified Newton, one solve.
+    pub(crate) fn reuse_direction(
+        &mut self,
+        grad: &DVector<f64>,
+        stats: &mut StepStats,
+    ) -> Option<DVector<f64>> {
+        let chol = self.cholesky.as_mut().filter(|c| c.is_factored())?;
+        let t = Instant::now();
+        self.rhs.clear();
+        self.rhs.extend(grad.iter().map(|g| -g));
+        chol.solve_in_place(&mut self.rhs);
+        stats.solves += 1;
+        stats.reused_factorizations += 1;
+        stats.timings.solve += t.elapsed();
+        let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
+        (slope < 0.0 && slope.is_finite()).then(|| DVector::from_column_slice(&self.rhs))
+    }
+
     /// `H v` with the stored (unshifted) Hessian, `None` before the first assembly.
     fn hessian_times(&self, v: &DVector<f64>) -> Option<DVector<f64>> {
         let pattern = self.pattern.as_ref()?;
@@ -416,6 +435,10 @@ pub struct Newton<'c> {
     start: Instant,
     /// the last accepted displacement `y_{k+1} − y_k`
     previous_step: Option<DVector<f64>>,
+    /// whether the last iteration took a full step (its factor may serve the next one)
+    full_step: bool,
+    /// chord steps taken since the last factorisation
+    reused: usize,
 }
 
 impl<'c> Newton<'c> {
@@ -437,6 +460,8 @@ impl<'c> Newton<'c> {
             gradient: None,
             initial_gradient_norm: 0.0,
             step_converged: false,
+            full_step: false,
+            reused: 0,
             outcome: None,
             start: Instant::now(),
             previous_step: None,
@@ -537,58 +562,54 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         }
 
         let progressive = self.settings.hessian == HessianStrategy::Progressive;
-        let try_exact = !(progressive && self.cache.exact_failed);
-        let assembled = if try_exact {
-            self.cache
-                .assemble(ip, y.as_slice(), &self.settings, &mut self.stats)
-        } else {
-            self.cache
-                .assemble_projected(ip, y.as_slice(), &self.settings, &mut self.stats)
-        };
-        if let Err(reason) = assembled {
-            self.outcome = Some(Err(Failure::LinearSolver(reason)));
-            return Ok((state.param(y).cost(cost), None));
-        }
         let mut trust = None;
         let mut levenberg = false;
-        let d = match self.settings.hessian {
-            HessianStrategy::Adaptive => {
-                match self
-                    .cache
-                    .regularised_direction(ip, &grad, ADAPTIVE_MU_CAP, &mut self.stats)
-                {
-                    Some(d) => d,
-                    None => {
-                        // Too indefinite for a small shift: this iteration uses the projected
-                        // Hessian instead.
-                        let r = self.cache.assemble_projected(
-                            ip,
-                            y.as_slice(),
-                            &self.settings,
-                            &mut self.stats,
-                        );
-                        if let Err(reason) = r {
-                            self.outcome = Some(Err(Failure::LinearSolver(reason)));
-                            return Ok((state.param(y).cost(cost), None));
-                        }
-                        self.cache.direction(ip, &grad, &mut self.stats)
-                    }
-                }
+        // A chord step: the factor of the last full step, one solve, no assembly.
+        let reusable = matches!(
+            self.settings.hessian,
+            HessianStrategy::Adaptive
+                | HessianStrategy::Exact
+                | HessianStrategy::Projected
+                | HessianStrategy::Progressive
+        );
+        // Measured on the benchmark cloth (N = 64): requiring each chord step to shrink the
+        // gradient, or to be far from converging, kept Newton's quadratic end game but lost
+        // nearly all of the saving; unguarded, the line search alone keeps it safe.
+        let chord = if reusable && self.full_step && self.reused < self.settings.reuse_factor {
+            self.cache.reuse_direction(&grad, &mut self.stats)
+        } else {
+            None
+        };
+        let chord_used = chord.is_some();
+        let d = if let Some(d) = chord {
+            self.reused += 1;
+            d
+        } else {
+            self.reused = 0;
+            let try_exact = !(progressive && self.cache.exact_failed);
+            let assembled = if try_exact {
+                self.cache
+                    .assemble(ip, y.as_slice(), &self.settings, &mut self.stats)
+            } else {
+                self.cache
+                    .assemble_projected(ip, y.as_slice(), &self.settings, &mut self.stats)
+            };
+            if let Err(reason) = assembled {
+                self.outcome = Some(Err(Failure::LinearSolver(reason)));
+                return Ok((state.param(y).cost(cost), None));
             }
-            HessianStrategy::Progressive => {
-                // Unshifted: μ = 0 only.
-                self.cache.last_mu = 0.0;
-                let exact = if try_exact {
-                    self.cache
-                        .regularised_direction(ip, &grad, 0.0, &mut self.stats)
-                } else {
-                    None
-                };
-                match exact {
-                    Some(d) => d,
-                    None => {
-                        if try_exact {
-                            self.cache.exact_failed = true;
+            match self.settings.hessian {
+                HessianStrategy::Adaptive => {
+                    match self.cache.regularised_direction(
+                        ip,
+                        &grad,
+                        ADAPTIVE_MU_CAP,
+                        &mut self.stats,
+                    ) {
+                        Some(d) => d,
+                        None => {
+                            // Too indefinite for a small shift: this iteration uses the projected
+                            // Hessian instead.
                             let r = self.cache.assemble_projected(
                                 ip,
                                 y.as_slice(),
@@ -599,42 +620,71 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                                 self.outcome = Some(Err(Failure::LinearSolver(reason)));
                                 return Ok((state.param(y).cost(cost), None));
                             }
+                            self.cache.direction(ip, &grad, &mut self.stats)
                         }
-                        self.cache.last_mu = 0.0;
-                        self.cache.direction(ip, &grad, &mut self.stats)
                     }
                 }
-            }
-            HessianStrategy::TrustRegion => {
-                // Within a decade of the tolerance, solve accurately enough for the test.
-                let previous = self.stats.step_residual;
-                let near = previous > 0.0 && previous < 10.0 * self.settings.tolerance;
-                match self.cache.trust_region_direction(
-                    ip,
-                    y.as_slice(),
-                    &grad,
-                    &self.settings,
-                    near,
-                    &mut self.stats,
-                ) {
-                    Some(direction) => {
-                        let p = direction.p.clone();
-                        trust = Some(direction);
-                        p
+                HessianStrategy::Progressive => {
+                    // Unshifted: μ = 0 only.
+                    self.cache.last_mu = 0.0;
+                    let exact = if try_exact {
+                        self.cache
+                            .regularised_direction(ip, &grad, 0.0, &mut self.stats)
+                    } else {
+                        None
+                    };
+                    match exact {
+                        Some(d) => d,
+                        None => {
+                            if try_exact {
+                                self.cache.exact_failed = true;
+                                let r = self.cache.assemble_projected(
+                                    ip,
+                                    y.as_slice(),
+                                    &self.settings,
+                                    &mut self.stats,
+                                );
+                                if let Err(reason) = r {
+                                    self.outcome = Some(Err(Failure::LinearSolver(reason)));
+                                    return Ok((state.param(y).cost(cost), None));
+                                }
+                            }
+                            self.cache.last_mu = 0.0;
+                            self.cache.direction(ip, &grad, &mut self.stats)
+                        }
                     }
-                    None => self.cache.direction(ip, &grad, &mut self.stats),
                 }
-            }
-            HessianStrategy::Levenberg => {
-                match self.cache.levenberg_direction(ip, &grad, &mut self.stats) {
-                    Some(d) => {
-                        levenberg = true;
-                        d
+                HessianStrategy::TrustRegion => {
+                    // Within a decade of the tolerance, solve accurately enough for the test.
+                    let previous = self.stats.step_residual;
+                    let near = previous > 0.0 && previous < 10.0 * self.settings.tolerance;
+                    match self.cache.trust_region_direction(
+                        ip,
+                        y.as_slice(),
+                        &grad,
+                        &self.settings,
+                        near,
+                        &mut self.stats,
+                    ) {
+                        Some(direction) => {
+                            let p = direction.p.clone();
+                            trust = Some(direction);
+                            p
+                        }
+                        None => self.cache.direction(ip, &grad, &mut self.stats),
                     }
-                    None => self.cache.direction(ip, &grad, &mut self.stats),
                 }
+                HessianStrategy::Levenberg => {
+                    match self.cache.levenberg_direction(ip, &grad, &mut self.stats) {
+                        Some(d) => {
+                            levenberg = true;
+                            d
+                        }
+                        None => self.cache.direction(ip, &grad, &mut self.stats),
+                    }
+                }
+                _ => self.cache.direction(ip, &grad, &mut self.stats),
             }
-            _ => self.cache.direction(ip, &grad, &mut self.stats),
         };
         self.stats.newton_iterations += 1;
         let d = self
@@ -716,6 +766,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 {
                     self.cache.exact_failed = false;
                 }
+                self.full_step = alpha >= 1.0;
                 self.previous_step = Some(&y_new - &y);
                 self.gradient = gradient;
                 // A term that stiffened at the new iterate changed g: its cost is recomputed
@@ -733,6 +784,12 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 }
                 let kv = kv!("residual" => residual; "alpha" => alpha; "gradient" => gnorm;);
                 Ok((state.param(y_new).cost(c_new), Some(kv)))
+            }
+            Err(_) if chord_used && !self.step_converged => {
+                // The old factor's direction failed: the next iteration factorises afresh.
+                self.full_step = false;
+                self.gradient = Some(grad);
+                Ok((state.param(y).cost(cost), None))
             }
             Err(reason) => {
                 if self.step_converged {

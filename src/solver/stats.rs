@@ -106,6 +106,8 @@ pub struct StepStats {
     pub solves: usize,
     /// inner (conjugate-gradient) iterations, never counted as Newton iterations
     pub inner_iterations: usize,
+    /// Newton iterations that reused the last factor (chord steps, [`SolverSettings::reuse_factor`](super::SolverSettings::reuse_factor))
+    pub reused_factorizations: usize,
     /// quasi-Newton warm-start iterations before Newton, never counted as Newton iterations
     pub warm_start_iterations: usize,
     /// factorisations retried with `H + μM`

@@ -96,6 +96,9 @@ pub struct Overrides {
     /// L-BFGS warm-start iterations before Newton (0: none)
     #[arg(long = "warm-start", allow_negative_numbers = true)]
     pub warm_start: Option<i64>,
+    /// chord steps reusing the factor of a full Newton step (0: none)
+    #[arg(long = "reuse-factor", allow_negative_numbers = true)]
+    pub reuse_factor: Option<i64>,
     /// trust-region: the factorised preconditioner (projected, shifted)
     #[arg(long)]
     pub preconditioner: Option<String>,
@@ -159,6 +162,11 @@ impl Overrides {
             ),
             (o.filter.is_some(), "--filter", "solver.filter"),
             (o.warm_start.is_some(), "--warm-start", "solver.warm_start"),
+            (
+                o.reuse_factor.is_some(),
+                "--reuse-factor",
+                "solver.reuse_factor",
+            ),
             (
                 o.preconditioner.is_some(),
                 "--preconditioner",
@@ -247,6 +255,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         inner_tolerance: o.inner_tolerance,
         filter: o.filter.clone(),
         warm_start: o.warm_start,
+        reuse_factor: o.reuse_factor,
         preconditioner: o.preconditioner.clone(),
         ordering: o.ordering.clone(),
     };
