@@ -477,6 +477,70 @@ impl<'c> Newton<'c> {
     pub fn take_gradient(&mut self) -> Option<DVector<f64>> {
         self.gradient.take()
     }
+
+    /// A direction from a fresh assembly and factorisation by the configured strategy: the
+    /// direction, the trust-region step it came from (if any), and whether it is a
+    /// Levenberg–Marquardt step. `Err` says why a Hessian could not be assembled.
+    fn fresh_direction(
+        &mut self,
+        ip: &IncrementalPotential,
+        y: &[f64],
+        grad: &DVector<f64>,
+    ) -> Result<(DVector<f64>, Option<super::trust_region::Direction>, bool), String> {
+        let (cache, settings, stats) = (&mut *self.cache, &self.settings, &mut self.stats);
+        let try_exact = !(settings.hessian == HessianStrategy::Progressive && cache.exact_failed);
+        if try_exact {
+            cache.assemble(ip, y, settings, stats)?;
+        } else {
+            cache.assemble_projected(ip, y, settings, stats)?;
+        }
+        let plain = |d| Ok((d, None, false));
+        match settings.hessian {
+            HessianStrategy::Adaptive => {
+                match cache.regularised_direction(ip, grad, ADAPTIVE_MU_CAP, stats) {
+                    Some(d) => plain(d),
+                    None => {
+                        // Too indefinite for a small shift: this iteration uses the projected
+                        // Hessian instead.
+                        cache.assemble_projected(ip, y, settings, stats)?;
+                        plain(cache.direction(ip, grad, stats))
+                    }
+                }
+            }
+            HessianStrategy::Progressive => {
+                // Unshifted: μ = 0 only.
+                cache.last_mu = 0.0;
+                let exact = if try_exact {
+                    cache.regularised_direction(ip, grad, 0.0, stats)
+                } else {
+                    None
+                };
+                if let Some(d) = exact {
+                    return plain(d);
+                }
+                if try_exact {
+                    cache.exact_failed = true;
+                    cache.assemble_projected(ip, y, settings, stats)?;
+                }
+                cache.last_mu = 0.0;
+                plain(cache.direction(ip, grad, stats))
+            }
+            HessianStrategy::TrustRegion => {
+                // Within a decade of the tolerance, solve accurately enough for the test.
+                let previous = stats.step_residual;
+                let near = previous > 0.0 && previous < 10.0 * settings.tolerance;
+                match cache.trust_region_direction(ip, y, grad, settings, near, stats) {
+                    Some(direction) => Ok((direction.p.clone(), Some(direction), false)),
+                    None => plain(cache.direction(ip, grad, stats)),
+                }
+            }
+            HessianStrategy::Levenberg => match cache.levenberg_direction(ip, grad, stats) {
+                Some(d) => Ok((d, None, true)),
+                None => plain(cache.direction(ip, grad, stats)),
+            },
+            _ => plain(cache.direction(ip, grad, stats)),
+        }
+    }
 }
 
 type NewtonState = IterState<DVector<f64>, DVector<f64>, (), (), (), f64>;
@@ -562,8 +626,6 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         }
 
         let progressive = self.settings.hessian == HessianStrategy::Progressive;
-        let mut trust = None;
-        let mut levenberg = false;
         // A chord step: the factor of the last full step, one solve, no assembly.
         let reusable = matches!(
             self.settings.hessian,
@@ -581,109 +643,20 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             None
         };
         let chord_used = chord.is_some();
-        let d = if let Some(d) = chord {
-            self.reused += 1;
-            d
-        } else {
-            self.reused = 0;
-            let try_exact = !(progressive && self.cache.exact_failed);
-            let assembled = if try_exact {
-                self.cache
-                    .assemble(ip, y.as_slice(), &self.settings, &mut self.stats)
-            } else {
-                self.cache
-                    .assemble_projected(ip, y.as_slice(), &self.settings, &mut self.stats)
-            };
-            if let Err(reason) = assembled {
-                self.outcome = Some(Err(Failure::LinearSolver(reason)));
-                return Ok((state.param(y).cost(cost), None));
+        let (d, trust, levenberg) = match chord {
+            Some(d) => {
+                self.reused += 1;
+                (d, None, false)
             }
-            match self.settings.hessian {
-                HessianStrategy::Adaptive => {
-                    match self.cache.regularised_direction(
-                        ip,
-                        &grad,
-                        ADAPTIVE_MU_CAP,
-                        &mut self.stats,
-                    ) {
-                        Some(d) => d,
-                        None => {
-                            // Too indefinite for a small shift: this iteration uses the projected
-                            // Hessian instead.
-                            let r = self.cache.assemble_projected(
-                                ip,
-                                y.as_slice(),
-                                &self.settings,
-                                &mut self.stats,
-                            );
-                            if let Err(reason) = r {
-                                self.outcome = Some(Err(Failure::LinearSolver(reason)));
-                                return Ok((state.param(y).cost(cost), None));
-                            }
-                            self.cache.direction(ip, &grad, &mut self.stats)
-                        }
+            None => {
+                self.reused = 0;
+                match self.fresh_direction(ip, y.as_slice(), &grad) {
+                    Ok(fresh) => fresh,
+                    Err(reason) => {
+                        self.outcome = Some(Err(Failure::LinearSolver(reason)));
+                        return Ok((state.param(y).cost(cost), None));
                     }
                 }
-                HessianStrategy::Progressive => {
-                    // Unshifted: μ = 0 only.
-                    self.cache.last_mu = 0.0;
-                    let exact = if try_exact {
-                        self.cache
-                            .regularised_direction(ip, &grad, 0.0, &mut self.stats)
-                    } else {
-                        None
-                    };
-                    match exact {
-                        Some(d) => d,
-                        None => {
-                            if try_exact {
-                                self.cache.exact_failed = true;
-                                let r = self.cache.assemble_projected(
-                                    ip,
-                                    y.as_slice(),
-                                    &self.settings,
-                                    &mut self.stats,
-                                );
-                                if let Err(reason) = r {
-                                    self.outcome = Some(Err(Failure::LinearSolver(reason)));
-                                    return Ok((state.param(y).cost(cost), None));
-                                }
-                            }
-                            self.cache.last_mu = 0.0;
-                            self.cache.direction(ip, &grad, &mut self.stats)
-                        }
-                    }
-                }
-                HessianStrategy::TrustRegion => {
-                    // Within a decade of the tolerance, solve accurately enough for the test.
-                    let previous = self.stats.step_residual;
-                    let near = previous > 0.0 && previous < 10.0 * self.settings.tolerance;
-                    match self.cache.trust_region_direction(
-                        ip,
-                        y.as_slice(),
-                        &grad,
-                        &self.settings,
-                        near,
-                        &mut self.stats,
-                    ) {
-                        Some(direction) => {
-                            let p = direction.p.clone();
-                            trust = Some(direction);
-                            p
-                        }
-                        None => self.cache.direction(ip, &grad, &mut self.stats),
-                    }
-                }
-                HessianStrategy::Levenberg => {
-                    match self.cache.levenberg_direction(ip, &grad, &mut self.stats) {
-                        Some(d) => {
-                            levenberg = true;
-                            d
-                        }
-                        None => self.cache.direction(ip, &grad, &mut self.stats),
-                    }
-                }
-                _ => self.cache.direction(ip, &grad, &mut self.stats),
             }
         };
         self.stats.newton_iterations += 1;
