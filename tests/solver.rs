@@ -313,6 +313,47 @@ fn damped_and_trust_region_newton_converge_superlinearly() {
     }
 }
 
+/// The benchmark cloth at resolution `n` for `steps` steps, its solver settings changed by
+/// `configure` and the iteration history recorded: each step's statistics, the end positions.
+fn bench_cloth_run(
+    n: usize,
+    steps: usize,
+    configure: impl Fn(&mut SolverSettings),
+) -> (Vec<optistep::solver::StepStats>, Vec<f64>) {
+    use optistep::scene::{builtin, Scene};
+    let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
+    scene.set_resolution(n).unwrap();
+    configure(&mut scene.solver);
+    scene.solver.record_history = true;
+    let mut sim = scene.simulation().unwrap();
+    let stats = (0..steps).map(|_| sim.step().unwrap()).collect();
+    (stats, sim.system().positions.clone())
+}
+
+/// The sum of one count over steps.
+fn total(
+    stats: &[optistep::solver::StepStats],
+    count: fn(&optistep::solver::StepStats) -> usize,
+) -> usize {
+    stats.iter().map(count).sum()
+}
+
+/// A step converged and `g` never rose over its accepted iterates (robust Armijo may accept a
+/// change below round-off, 1e-12 |g|).
+fn assert_converged_descending(s: &optistep::solver::StepStats) {
+    assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
+    let e: Vec<f64> = s.history.iter().map(|r| r.energy).collect();
+    let rose = e
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        rose <= 1e-12 * e[0].abs(),
+        "g rose by {rose:e} in step {}",
+        s.step
+    );
+}
+
 /// `progressive` never shifts: on a buckling cloth (compressed springs, an indefinite true
 /// Hessian) each iteration factorises either the true Hessian or the projected one, never
 /// `H + μM`; once the true one fails it is not tried again until a full step near convergence,
@@ -320,23 +361,9 @@ fn damped_and_trust_region_newton_converge_superlinearly() {
 /// with `adaptive`'s.
 #[test]
 fn progressive_newton_never_shifts_and_retries_the_true_hessian_only_near_the_end() {
-    use optistep::scene::{builtin, Scene};
-    let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
-    scene.set_resolution(32).unwrap();
-    let run = |hessian| {
-        let mut s = scene.clone();
-        s.solver.hessian = hessian;
-        s.solver.record_history = true;
-        let mut sim = s.simulation().unwrap();
-        let stats: Vec<_> = (0..30).map(|_| sim.step().unwrap()).collect();
-        (stats, sim.system().positions.clone())
-    };
+    let run = |hessian| bench_cloth_run(32, 30, |s| s.hessian = hessian);
     let (progressive, x) = run(HessianStrategy::Progressive);
     let (adaptive, x_adaptive) = run(HessianStrategy::Adaptive);
-    let total = |s: &[optistep::solver::StepStats],
-                 f: fn(&optistep::solver::StepStats) -> usize| {
-        s.iter().map(f).sum::<usize>()
-    };
     assert_eq!(total(&progressive, |s| s.regularizations), 0);
     let projected = total(&progressive, |s| s.projections);
     assert!(
@@ -353,20 +380,10 @@ fn progressive_newton_never_shifts_and_retries_the_true_hessian_only_near_the_en
         facts < its + projected,
         "{facts} factorisations for {its} iterations"
     );
-    for s in progressive.iter().chain(&adaptive) {
-        assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
-        let e: Vec<f64> = s.history.iter().map(|r| r.energy).collect();
-        // Robust Armijo may accept a change below round-off, 1e-12 |g|.
-        let rose = e
-            .windows(2)
-            .map(|w| w[1] - w[0])
-            .fold(f64::NEG_INFINITY, f64::max);
-        assert!(
-            rose <= 1e-12 * e[0].abs(),
-            "g rose by {rose:e} in step {}",
-            s.step
-        );
-    }
+    progressive
+        .iter()
+        .chain(&adaptive)
+        .for_each(assert_converged_descending);
     // A buckling cloth may pick another of its nearly equal minima; over 30 steps the two
     // stay within a few millimetres.
     let d = common::max_diff(&x, &x_adaptive);
@@ -379,49 +396,30 @@ fn progressive_newton_never_shifts_and_retries_the_true_hessian_only_near_the_en
 /// benchmark cloth pays fewer factorisations for them.
 #[test]
 fn chord_steps_reuse_the_factor_and_end_at_the_same_steps() {
-    use optistep::scene::{builtin, Scene};
-    let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
-    scene.set_resolution(24).unwrap();
-    scene.solver.tolerance = 1e-7;
+    let tolerance = 1e-7;
     let run = |reuse| {
-        let mut s = scene.clone();
-        s.solver.reuse_factor = reuse;
-        s.solver.record_history = true;
-        let mut sim = s.simulation().unwrap();
-        let stats: Vec<_> = (0..8).map(|_| sim.step().unwrap()).collect();
-        (stats, sim.system().positions.clone())
+        bench_cloth_run(24, 8, |s| {
+            s.tolerance = tolerance;
+            s.reuse_factor = reuse;
+        })
     };
     let (plain, x_plain) = run(0);
     let (chord, x_chord) = run(3);
-    let sum = |s: &[optistep::solver::StepStats], f: fn(&optistep::solver::StepStats) -> usize| {
-        s.iter().map(f).sum::<usize>()
-    };
-    assert_eq!(sum(&plain, |s| s.reused_factorizations), 0);
-    let reused = sum(&chord, |s| s.reused_factorizations);
-    assert!(reused > 0);
+    assert_eq!(total(&plain, |s| s.reused_factorizations), 0);
+    assert!(total(&chord, |s| s.reused_factorizations) > 0);
     for s in &chord {
-        assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
+        assert_converged_descending(s);
         // An iteration factorises (once, or more while shifting) or reuses; none does neither.
         assert!(s.newton_iterations <= s.numeric_factorizations + s.reused_factorizations);
-        let e: Vec<f64> = s.history.iter().map(|r| r.energy).collect();
-        let rose = e
-            .windows(2)
-            .map(|w| w[1] - w[0])
-            .fold(f64::NEG_INFINITY, f64::max);
-        assert!(
-            rose <= 1e-12 * e[0].abs(),
-            "g rose by {rose:e} in step {}",
-            s.step
-        );
     }
     assert!(
-        sum(&chord, |s| s.numeric_factorizations) < sum(&plain, |s| s.numeric_factorizations),
+        total(&chord, |s| s.numeric_factorizations) < total(&plain, |s| s.numeric_factorizations),
         "chord steps must save factorisations"
     );
     // Both converge each step to ‖Δx‖∞/h < 1e-7 m/s, i.e. within ~tolerance·h of the step's
-    // minimiser: over 8 steps they agree to that (measured 1.4e-11 m).
+    // minimiser: over 8 steps (h = 1/60 s) they agree to that (measured 1.4e-11 m).
     let d = common::max_diff(&x_plain, &x_chord);
-    assert!(d < scene.solver.tolerance * scene.dt, "{d:e}");
+    assert!(d < tolerance / 60.0, "{d:e}");
 }
 
 /// The warm start does cheap quasi-Newton iterations before Newton, counted apart from Newton's,
