@@ -69,18 +69,19 @@ impl RawMesh {
             .map(|p| [0, 1, 2].map(|c| origin[c] + scale * p[c]))
             .collect();
         // Empty, non-finite, out of range, degenerate: the collider mesh's checks, same words.
-        let mesh = TriangleMesh::new(name, vertices.clone(), surface.triangles.clone())
+        let mesh = TriangleMesh::new(name, vertices, surface.triangles.clone())
             .map_err(|e| field("mesh.file", e.to_string()))?;
-        let triangles = mesh.triangles().to_vec();
-        let n = vertices.len();
-        if let Some(v) = (0..n).find(|&v| !triangles.iter().any(|t| t.contains(&v))) {
+        let (vertices, triangles) = (mesh.vertices(), mesh.triangles());
+        let mut used = vec![false; vertices.len()];
+        triangles.iter().flatten().for_each(|&v| used[v] = true);
+        if let Some(v) = used.iter().position(|u| !u) {
             return Err(field(
                 "mesh.file",
                 format!("{name}: vertex {v} is on no triangle (it would have no mass)"),
             ));
         }
         if hinges {
-            crate::surface::check_hinges(&triangles).map_err(|d| {
+            crate::surface::check_hinges(triangles).map_err(|d| {
                 field(
                     "mesh.file",
                     format!("{name}: {d} (bending needs a consistently oriented manifold)"),
@@ -91,10 +92,11 @@ impl RawMesh {
             None => vertices.iter().flatten().copied().collect(),
             Some(s) => self.uv_rest(name, &surface, positive("uv_scale", s, " m")?)?,
         };
-        if let Some((k, a)) = triangle_areas(&triangles, &rest)
-            .into_iter()
+        let areas = triangle_areas(triangles, &rest);
+        if let Some((k, &a)) = areas
+            .iter()
             .enumerate()
-            .find(|(_, a)| a.is_nan() || *a <= 0.0)
+            .find(|(_, a)| a.is_nan() || **a <= 0.0)
         {
             return Err(field(
                 "mesh.uv_scale",
@@ -108,15 +110,12 @@ impl RawMesh {
                     "give either mesh.mass (total, kg) or mesh.area_density (kg/m²), not both",
                 ))
             }
-            (Some(m), None) => {
-                let area: f64 = triangle_areas(&triangles, &rest).iter().sum();
-                positive("mass", m, " kg")? / area
-            }
+            (Some(m), None) => positive("mass", m, " kg")? / areas.iter().sum::<f64>(),
             (None, Some(rho)) => positive("area_density", rho, " kg/m²")?,
             (None, None) => DEFAULT_AREA_DENSITY,
         };
-        let masses = lumped_masses(&triangles, &rest, density);
-        let pinned = self.pinned_vertices(name, &vertices)?;
+        let masses = lumped_masses(triangles, &rest, density);
+        let pinned = self.pinned_vertices(name, vertices)?;
         let mut system = System::new();
         for (i, p) in vertices.iter().enumerate() {
             system.add_node(*p, velocity, masses[i], pinned[i])?;
@@ -129,7 +128,7 @@ impl RawMesh {
             ));
         }
         let springs = if k > 0.0 {
-            edges(&triangles)
+            edges(triangles)
                 .into_iter()
                 .map(|[a, b]| {
                     let l = (0..3)
@@ -145,7 +144,8 @@ impl RawMesh {
         Ok(Cloth {
             system,
             springs,
-            triangles,
+            // the mesh's own triangles, checked above (it keeps their order)
+            triangles: surface.triangles,
             rest,
         })
     }
