@@ -188,8 +188,9 @@ impl Simulation {
             inverse_mass: &self.inverse_mass,
         };
         let plan = self.integrator.plan(&input, &mut force);
-        // Kept only if the step is accepted, like the integrator's history.
-        let mut correction = self.correction.clone();
+        // The new correction (implicit plans), kept only if the step is accepted, like the
+        // integrator's history.
+        let mut correction = None;
         let mut stats = StepStats {
             step,
             ..Default::default()
@@ -395,7 +396,9 @@ impl Simulation {
             return Err(e);
         }
         self.integrator.commit();
-        self.correction = correction;
+        if correction.is_some() {
+            self.correction = correction;
+        }
         self.steps_taken = step;
         self.time = step as f64 * h;
         stats.time = self.time;
