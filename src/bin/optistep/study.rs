@@ -701,16 +701,18 @@ fn stability(out: &Path, methods: Option<&str>, shard: Option<&str>, jobs: usize
         .collect();
     let runs = mine(points.len(), shard);
     // Verdicts, energies and iteration counts, no times: the points may run side by side.
-    let results = study::parallel_map(&runs, jobs, |&k| {
-        let (c, m) = points[k];
-        let case = &cases[c];
+    // The largest stable explicit step, once per case (every method's row shows it).
+    let h_crit: Vec<f64> = study::parallel_map(&cases, jobs, |case| {
         let lambda = stability::max_eigenvalue(case, 200);
-        let h_crit = if lambda > 0.0 {
+        if lambda > 0.0 {
             2.0 / lambda.sqrt()
         } else {
             f64::INFINITY
-        };
-        (h_crit, stability::run_case(case, m, &settings))
+        }
+    });
+    let results = study::parallel_map(&runs, jobs, |&k| {
+        let (c, m) = points[k];
+        (h_crit[c], stability::run_case(&cases[c], m, &settings))
     });
     say!(
         "{:<22} {:>9} {:>11} {:<18} {:<28} {:>12} {:>8}",
