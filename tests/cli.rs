@@ -1165,3 +1165,59 @@ fn a_signal_keeps_what_was_computed() {
             .contains("partial")));
     }
 }
+
+/// `stats.csv` writes every counter of the library's [`StepStats`] under its field name: each
+/// column equals the count of an in-process run of the same scene (counts are deterministic).
+/// The trust region makes factorisations, solves and inner iterations all differ.
+#[test]
+fn stats_columns_are_the_librarys_counters() {
+    let d = dir("stats-columns");
+    let stats = d.join("stats.csv");
+    let o = optistep(&[
+        "run",
+        "bench-cloth",
+        "--resolution",
+        "16",
+        "--steps",
+        "3",
+        "--hessian",
+        "trust-region",
+        "--stats",
+        stats.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&stats).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 3);
+
+    let mut scene = optistep::scene::Scene::builtin("bench-cloth")
+        .unwrap()
+        .unwrap();
+    scene.set_resolution(16).unwrap();
+    scene.solver.hessian = optistep::solver::HessianStrategy::TrustRegion;
+    let mut sim = scene.simulation().unwrap();
+    let mut factorizations = 0;
+    for row in &rows {
+        let s = sim.step().unwrap();
+        assert!(s.inner_iterations > 0);
+        for (name, n) in s.counts() {
+            let c = header.iter().position(|h| *h == name).expect(name);
+            assert_eq!(row[c], n.to_string(), "step {} column {name}", s.step);
+        }
+        for (name, _) in s.timings.stages() {
+            assert!(header.contains(&format!("{name}_ms").as_str()), "{name}_ms");
+        }
+        // What the names mean: every CG iteration applies the preconditioner once.
+        let get = |name: &str| -> usize {
+            row[header.iter().position(|h| *h == name).unwrap()]
+                .parse()
+                .unwrap()
+        };
+        assert!(get("solves") >= get("inner_iterations"));
+        factorizations += get("numeric_factorizations");
+    }
+    assert!(factorizations >= 1);
+}

@@ -880,34 +880,16 @@ fn stats_dict<'py>(py: Python<'py>, s: &StepStats) -> PyResult<Bound<'py, PyDict
     };
     d.set_item("message", message)?;
     d.set_item("criterion", s.criterion.name())?;
-    d.set_item("newton_iterations", s.newton_iterations)?;
-    d.set_item("ls_evaluations", s.ls_evaluations)?;
-    d.set_item("ls_gradient_evaluations", s.ls_gradient_evaluations)?;
-    d.set_item("symbolic_factorizations", s.symbolic_factorizations)?;
-    d.set_item("numeric_factorizations", s.numeric_factorizations)?;
-    d.set_item("solves", s.solves)?;
-    d.set_item("inner_iterations", s.inner_iterations)?;
-    d.set_item("reused_factorizations", s.reused_factorizations)?;
-    d.set_item("warm_start_iterations", s.warm_start_iterations)?;
-    d.set_item("regularizations", s.regularizations)?;
-    d.set_item("projections", s.projections)?;
-    d.set_item("gradient_fallbacks", s.gradient_fallbacks)?;
-    d.set_item("non_descent_directions", s.non_descent_directions)?;
-    d.set_item("non_finite_trials", s.non_finite_trials)?;
-    d.set_item("line_search_failures", s.line_search_failures)?;
-    d.set_item("stiffenings", s.stiffenings)?;
+    for (name, n) in s.counts() {
+        d.set_item(name, n)?;
+    }
     d.set_item("hessian_assembled", s.hessian_assembled)?;
     d.set_item("step_residual", s.step_residual)?;
     d.set_item("gradient_residual", s.gradient_residual)?;
     d.set_item("energy", s.energy)?;
-    let t = &s.timings;
-    let ms = |d: std::time::Duration| 1e3 * d.as_secs_f64();
-    d.set_item("assembly_ms", ms(t.assembly))?;
-    d.set_item("factorization_ms", ms(t.factorization))?;
-    d.set_item("solve_ms", ms(t.solve))?;
-    d.set_item("line_search_ms", ms(t.line_search))?;
-    d.set_item("contact_ms", ms(t.contact))?;
-    d.set_item("total_ms", ms(t.total))?;
+    for (name, t) in s.timings.stages() {
+        d.set_item(format!("{name}_ms"), 1e3 * t.as_secs_f64())?;
+    }
     Ok(d)
 }
 

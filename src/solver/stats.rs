@@ -66,6 +66,21 @@ pub struct Timings {
     pub total: Duration,
 }
 
+impl Timings {
+    /// Every stage by the name files and Python give it (`assembly` → `assembly_ms`), in the
+    /// order they are written.
+    pub fn stages(&self) -> [(&'static str, Duration); 6] {
+        [
+            ("assembly", self.assembly),
+            ("factorization", self.factorization),
+            ("solve", self.solve),
+            ("line_search", self.line_search),
+            ("total", self.total),
+            ("contact", self.contact),
+        ]
+    }
+}
+
 /// One Newton iteration, for convergence studies.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct IterationRecord {
@@ -136,4 +151,29 @@ pub struct StepStats {
     pub timings: Timings,
     /// per-iteration history (if requested)
     pub history: Vec<IterationRecord>,
+}
+
+impl StepStats {
+    /// Every counter of the step by its field name, in the order `stats.csv` and Python's
+    /// statistics list them: the one list both are written from.
+    pub fn counts(&self) -> [(&'static str, usize); 16] {
+        [
+            ("newton_iterations", self.newton_iterations),
+            ("ls_evaluations", self.ls_evaluations),
+            ("ls_gradient_evaluations", self.ls_gradient_evaluations),
+            ("symbolic_factorizations", self.symbolic_factorizations),
+            ("numeric_factorizations", self.numeric_factorizations),
+            ("solves", self.solves),
+            ("inner_iterations", self.inner_iterations),
+            ("reused_factorizations", self.reused_factorizations),
+            ("warm_start_iterations", self.warm_start_iterations),
+            ("regularizations", self.regularizations),
+            ("projections", self.projections),
+            ("gradient_fallbacks", self.gradient_fallbacks),
+            ("non_descent_directions", self.non_descent_directions),
+            ("non_finite_trials", self.non_finite_trials),
+            ("line_search_failures", self.line_search_failures),
+            ("stiffenings", self.stiffenings),
+        ]
+    }
 }

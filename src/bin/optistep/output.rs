@@ -32,50 +32,54 @@ pub fn write_states(w: &mut impl Write, step: usize, time: f64, s: &System) -> R
     Ok(())
 }
 
-pub const STATS_HEADER: &str = "step,time,status,newton_iterations,ls_evaluations,factorizations,symbolic_factorizations,regularizations,gradient_fallbacks,line_search_failures,criterion,step_residual,gradient_residual,energy,assembly_ms,factorization_ms,solve_ms,line_search_ms,total_ms,contact_ms,message";
+/// The header of `stats.csv`: the step, the library's counters ([`StepStats::counts`]), the
+/// outcome, the stages' times ([`optistep::solver::Timings::stages`]) and the message.
+pub fn stats_header() -> String {
+    let s = StepStats::default();
+    let mut h = vec!["step", "time", "status"];
+    h.extend(s.counts().map(|(name, _)| name));
+    h.extend(["criterion", "step_residual", "gradient_residual", "energy"]);
+    let stages = s.timings.stages().map(|(name, _)| format!("{name}_ms"));
+    let mut h: Vec<String> = h.into_iter().map(String::from).collect();
+    h.extend(stages);
+    h.push("message".into());
+    h.join(",")
+}
 
 pub fn write_stats(w: &mut impl Write, s: &StepStats) -> Result<()> {
-    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-    let t = &s.timings;
     let message = match &s.status {
         optistep::solver::StepStatus::Unconverged(reason) => reason.as_str(),
         _ => "",
     };
-    writeln!(
-        w,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}",
-        s.step,
-        Num(s.time),
-        s.status.name(),
-        s.newton_iterations,
-        s.ls_evaluations,
-        s.numeric_factorizations,
-        s.symbolic_factorizations,
-        s.regularizations,
-        s.gradient_fallbacks,
-        s.line_search_failures,
-        s.criterion.name(),
-        Num(s.step_residual),
-        Num(s.gradient_residual),
-        Num(s.energy),
-        ms(t.assembly),
-        ms(t.factorization),
-        ms(t.solve),
-        ms(t.line_search),
-        ms(t.total),
-        ms(t.contact),
-        optistep::io::csv_field(message)
-    )?;
+    let mut row = vec![
+        s.step.to_string(),
+        Num(s.time).to_string(),
+        s.status.name().into(),
+    ];
+    row.extend(s.counts().map(|(_, n)| n.to_string()));
+    row.push(s.criterion.name().into());
+    row.extend([s.step_residual, s.gradient_residual, s.energy].map(|v| Num(v).to_string()));
+    row.extend(
+        s.timings
+            .stages()
+            .map(|(_, d)| format!("{:.4}", d.as_secs_f64() * 1e3)),
+    );
+    row.push(optistep::io::csv_field(message).to_string());
+    writeln!(w, "{}", row.join(","))?;
     Ok(())
 }
 
+/// A row for a step that failed: its number, time, `failed`, `none` as criterion and the
+/// message; every other column empty.
 pub fn write_failure(w: &mut impl Write, step: usize, time: f64, message: &str) -> Result<()> {
-    writeln!(
-        w,
-        "{step},{},failed,,,,,,,,none,,,,,,,,,,{}",
-        Num(time),
-        optistep::io::csv_field(message)
-    )?;
+    let s = StepStats::default();
+    let mut row = vec![step.to_string(), Num(time).to_string(), "failed".into()];
+    row.extend(s.counts().map(|_| String::new()));
+    row.push("none".into());
+    row.extend(["", "", ""].map(String::from));
+    row.extend(s.timings.stages().map(|_| String::new()));
+    row.push(optistep::io::csv_field(message).to_string());
+    writeln!(w, "{}", row.join(","))?;
     Ok(())
 }
 

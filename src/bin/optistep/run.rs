@@ -141,7 +141,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         f.flush_rows()?;
     }
     if let Some(f) = stats.as_mut() {
-        writeln!(f, "{}", output::STATS_HEADER)?;
+        writeln!(f, "{}", output::stats_header())?;
         f.flush_rows()?;
     }
     let lines: Vec<(usize, usize)> = scene.springs.iter().map(|s| (s.a, s.b)).collect();
