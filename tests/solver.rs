@@ -566,3 +566,20 @@ fn a_failing_term_stops_the_step_with_its_message_and_the_state_intact() {
         }
     }
 }
+
+/// The per-iteration history accounts for the whole step: one record per Newton iteration, and
+/// its factorisations (failed ones included) sum to the step's count. On the buckling cloth some
+/// iterations retry with a shift, and their records say so.
+#[test]
+fn the_iteration_history_accounts_for_every_factorisation() {
+    let (stats, _) = bench_cloth_run(32, 10, |_| {});
+    for s in &stats {
+        assert_eq!(s.history.len(), s.newton_iterations, "step {}", s.step);
+        let recorded: usize = s.history.iter().map(|r| r.factorizations).sum();
+        assert_eq!(recorded, s.numeric_factorizations, "step {}", s.step);
+        assert!(s.history.iter().all(|r| r.shift >= 0.0));
+    }
+    let records = || stats.iter().flat_map(|s| &s.history);
+    assert!(records().any(|r| r.factorizations > 1));
+    assert!(records().any(|r| r.shift > 0.0));
+}

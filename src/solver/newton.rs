@@ -603,6 +603,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 text: "Newton: no parameter".into(),
             })?;
         let cost = state.get_cost();
+        let factorizations_before = self.stats.numeric_factorizations;
         let t = Instant::now();
         let grad = match self.gradient.take() {
             Some(g) => g,
@@ -713,6 +714,12 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         step_length: alpha,
                         energy: c_new,
                         elapsed: self.start.elapsed().as_secs_f64(),
+                        factorizations: self.stats.numeric_factorizations - factorizations_before,
+                        shift: if self.cache.shifted {
+                            self.cache.last_mu
+                        } else {
+                            0.0
+                        },
                     });
                 }
                 if levenberg {

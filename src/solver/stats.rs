@@ -94,6 +94,12 @@ pub struct IterationRecord {
     pub energy: f64,
     /// seconds since the step began, at the end of this iteration
     pub elapsed: f64,
+    /// numeric factorisations attempted in this iteration, failed ones included (0 for a
+    /// chord step or a reused preconditioner)
+    pub factorizations: usize,
+    /// relative shift `μ / max_i(H_ii/m_i)` of the matrix the direction was solved with
+    /// (the `adaptive` and `exact` strategies' ladder; 0 when unshifted)
+    pub shift: f64,
 }
 
 /// Everything counted during one step.

@@ -1,0 +1,108 @@
+//! Where a step's Newton iterations go: every iteration of the chosen steps of a scene, with
+//! `‖∇g‖∞`, the step residual `‖Δx‖∞/h` (the convergence test), the accepted step length α,
+//! the decrease of `g`, the numeric factorisations it spent (failed ones included) and the
+//! relative shift μ of the matrix its direction was solved with.
+//!
+//!     cargo run --release --example newton_trace -- [SCENE [RESOLUTION [STEPS [HESSIAN]]]]
+//!
+//! `SCENE` is a built-in name or a scene file (default `bench-cloth`), `RESOLUTION` its cloth
+//! resolution (default the scene's), `STEPS` a comma-separated list of step numbers to trace
+//! (default: the step with the most iterations) and `HESSIAN` a `[solver] hessian` value. One
+//! line per step comes first: iterations, factorisations and milliseconds.
+//!
+//! On the benchmark cloth at N = 64 (step 30: 61 iterations) it shows the two phases issue 10's
+//! notes describe: shifted iterations (μ = 1e-4…1e-2) while the buckling cloth's Hessian is
+//! indefinite, most retrying a smaller μ once, then exact Newton (μ at its 1e-8 floor) taking
+//! many short steps, some cut by the line search, before the quadratic end game.
+
+use optistep::scene::{Scene, SolverKeys};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let name = args.next().unwrap_or_else(|| "bench-cloth".into());
+    let resolution = args.next().map(|r| r.parse::<usize>()).transpose()?;
+    let wanted = args
+        .next()
+        .map(|s| {
+            s.split(',')
+                .map(str::parse)
+                .collect::<Result<Vec<usize>, _>>()
+        })
+        .transpose()?;
+    let hessian = args.next();
+
+    let mut scene = match Scene::builtin(&name) {
+        Some(s) => s?,
+        None => {
+            let path = std::path::Path::new(&name);
+            let dir = path.parent().unwrap_or(std::path::Path::new("."));
+            Scene::from_bytes_in(&std::fs::read(path)?, dir)?
+        }
+    };
+    if let Some(r) = resolution {
+        scene.set_resolution(r)?;
+    }
+    if let Some(h) = hessian {
+        SolverKeys {
+            hessian: Some(h),
+            ..Default::default()
+        }
+        .apply(&mut scene.solver)?;
+    }
+    scene.solver.record_history = true;
+    let mut sim = scene.simulation()?;
+    let mut steps = Vec::with_capacity(scene.steps);
+    println!("{:>5} {:>5} {:>7} {:>9}", "step", "its", "factor", "ms");
+    for _ in 0..scene.steps {
+        let s = sim.step()?;
+        println!(
+            "{:>5} {:>5} {:>7} {:>9.1}",
+            s.step,
+            s.newton_iterations,
+            s.numeric_factorizations,
+            1e3 * s.timings.total.as_secs_f64()
+        );
+        steps.push(s);
+    }
+    let wanted = wanted.unwrap_or_else(|| {
+        steps
+            .iter()
+            .max_by_key(|s| s.newton_iterations)
+            .map(|s| vec![s.step])
+            .unwrap_or_default()
+    });
+    for s in steps.iter().filter(|s| wanted.contains(&s.step)) {
+        println!(
+            "\nstep {}: {} iterations, {} factorisations, {}",
+            s.step,
+            s.newton_iterations,
+            s.numeric_factorizations,
+            s.status.name()
+        );
+        println!(
+            "{:>4} {:>10} {:>10} {:>9} {:>10} {:>6} {:>8}",
+            "it", "|grad g|", "residual", "alpha", "decrease", "fact", "mu"
+        );
+        let mut before = f64::NAN;
+        for (k, r) in s.history.iter().enumerate() {
+            // The history holds `g` after each iteration; the first decrease is unknown.
+            let decrease = if before.is_nan() {
+                "-".to_string()
+            } else {
+                format!("{:.3e}", before - r.energy)
+            };
+            println!(
+                "{:>4} {:>10.3e} {:>10.3e} {:>9.3e} {:>10} {:>6} {:>8.1e}",
+                k + 1,
+                r.gradient_norm,
+                r.step_residual,
+                r.step_length,
+                decrease,
+                r.factorizations,
+                r.shift
+            );
+            before = r.energy;
+        }
+    }
+    Ok(())
+}
