@@ -60,6 +60,7 @@ fn variant(
             "initial_guess" => keys.initial_guess = Some(v.into()),
             "ordering" => keys.ordering = Some(v.into()),
             "refactor_after" => keys.refactor_after = Some(v.parse()?),
+            "trust_region_after" => keys.trust_region_after = Some(v.parse()?),
             "line_search" => keys.line_search = Some(v.into()),
             _ => return Err(format!("`{k}`: not a key this sweep sets").into()),
         }

@@ -1054,6 +1054,11 @@ fn every_setting_has_a_validated_flag() {
         ("--filter", "round", "--filter: unknown filter `round`"),
         ("--warm-start", "-1", "--warm-start: must be >= 0"),
         (
+            "--trust-region-after",
+            "-1",
+            "--trust-region-after: must be >= 0",
+        ),
+        (
             "--preconditioner",
             "ilu",
             "--preconditioner: unknown preconditioner `ilu`",
@@ -1066,6 +1071,17 @@ fn every_setting_has_a_validated_flag() {
     ] {
         assert_clear_error(&optistep(&["run", "chain", flag, value]), needle);
     }
+    assert_clear_error(
+        &optistep(&[
+            "run",
+            "chain",
+            "--hessian",
+            "exact",
+            "--trust-region-after",
+            "3",
+        ]),
+        "--trust-region-after: hands `adaptive` over to the trust region; it does nothing with hessian = \"exact\"",
+    );
     assert_clear_error(
         &optistep(&["run", "chain", "--method", "newmark", "--beta", "0.7"]),
         "--beta: must be in (0, 0.5], got 0.7",

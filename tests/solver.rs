@@ -583,3 +583,40 @@ fn the_iteration_history_accounts_for_every_factorisation() {
     assert!(records().any(|r| r.factorizations > 1));
     assert!(records().any(|r| r.shift > 0.0));
 }
+
+/// `trust_region_after = K`: `adaptive` hands a step over to the trust region after K
+/// iterations. Steps that converge within K never run an inner iteration, longer ones do;
+/// every step converges with `g` never rising; on the buckling cloth the longest step gets
+/// shorter than `adaptive`'s alone (its shifted iterations wander, the trust region follows
+/// negative curvature); and the cloth stays with `adaptive`'s within a few millimetres.
+#[test]
+fn a_long_adaptive_step_hands_over_to_the_trust_region() {
+    let k = 4;
+    let (hybrid, x) = bench_cloth_run(32, 30, |s| s.trust_region_after = k);
+    let (adaptive, x_adaptive) = bench_cloth_run(32, 30, |_| {});
+    for s in &hybrid {
+        assert_converged_descending(s);
+        if s.newton_iterations <= k {
+            assert_eq!(s.inner_iterations, 0, "step {}", s.step);
+        }
+    }
+    assert!(hybrid.iter().any(|s| s.inner_iterations > 0));
+    assert_eq!(total(&adaptive, |s| s.inner_iterations), 0);
+    let longest = |stats: &[optistep::solver::StepStats]| {
+        stats.iter().map(|s| s.newton_iterations).max().unwrap()
+    };
+    eprintln!(
+        "longest: hybrid {} adaptive {}",
+        longest(&hybrid),
+        longest(&adaptive)
+    );
+    assert!(
+        2 * longest(&hybrid) <= longest(&adaptive),
+        "longest step {} against adaptive's {}",
+        longest(&hybrid),
+        longest(&adaptive)
+    );
+    let d = common::max_diff(&x, &x_adaptive);
+    eprintln!("d {d:e}");
+    assert!(d < 5e-3, "{d:e}");
+}

@@ -147,6 +147,8 @@ pub struct SolverKeys {
     pub warm_start: Option<i64>,
     /// `reuse_factor`
     pub reuse_factor: Option<i64>,
+    /// `trust_region_after` (adaptive)
+    pub trust_region_after: Option<i64>,
     /// `preconditioner` (trust-region)
     pub preconditioner: Option<String>,
     /// `ordering`
@@ -493,6 +495,14 @@ impl SolverKeys {
         }
         if let Some(t) = self.inner_tolerance {
             s.inner_tolerance = t;
+        }
+        if let Some(n) = self.trust_region_after {
+            s.trust_region_after = usize::try_from(n).map_err(|_| {
+                super::error::field(
+                    "solver.trust_region_after",
+                    format!("must be >= 0, got {n}"),
+                )
+            })?;
         }
         if let Some(n) = self.reuse_factor {
             s.reuse_factor = usize::try_from(n).map_err(|_| {

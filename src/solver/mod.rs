@@ -308,6 +308,9 @@ pub struct SolverSettings {
     pub reuse_factor: usize,
     /// `trust-region`: the matrix factorised as preconditioner (default projected)
     pub preconditioner: Preconditioner,
+    /// `adaptive`: after this many Newton iterations in one step, the rest of the step takes
+    /// `trust-region` directions (its preconditioner and budgets apply; 0: never, the default)
+    pub trust_region_after: usize,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
     pub ordering: ordering::Ordering,
 }
@@ -330,6 +333,7 @@ impl Default for SolverSettings {
             filter: Filter::Clamp,
             warm_start: 0,
             reuse_factor: 0,
+            trust_region_after: 0,
             preconditioner: Preconditioner::Projected,
             ordering: ordering::Ordering::Amd,
         }
@@ -370,6 +374,15 @@ impl SolverSettings {
             return bad(
                 "solver.inner_tolerance",
                 format!("must be in (0, 1), got {}", self.inner_tolerance),
+            );
+        }
+        if self.trust_region_after > 0 && self.hessian != HessianStrategy::Adaptive {
+            return bad(
+                "solver.trust_region_after",
+                format!(
+                    "hands `adaptive` over to the trust region; it does nothing with hessian = \"{}\"",
+                    self.hessian.name()
+                ),
             );
         }
         if let Some(m) = self.max_step {

@@ -651,6 +651,17 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             }
             None => {
                 self.reused = 0;
+                if self.settings.hessian == HessianStrategy::Adaptive
+                    && self.settings.trust_region_after > 0
+                    && self.stats.newton_iterations >= self.settings.trust_region_after
+                {
+                    // A step this long is buckling or creeping into contact: the rest of it
+                    // follows negative curvature inside a trust region instead of shifting.
+                    // The region starts as the trust region's own steps do (no forcing
+                    // history, the radius its last step left, no preconditioner factored:
+                    // the factor holds a shifted Hessian).
+                    self.settings.hessian = HessianStrategy::TrustRegion;
+                }
                 match self.fresh_direction(ip, y.as_slice(), &grad) {
                     Ok(fresh) => fresh,
                     Err(reason) => {

@@ -99,6 +99,9 @@ pub struct Overrides {
     /// chord steps reusing the factor of a full Newton step (0: none)
     #[arg(long = "reuse-factor", allow_negative_numbers = true)]
     pub reuse_factor: Option<i64>,
+    /// adaptive: trust-region directions after this many iterations in a step (0: never)
+    #[arg(long = "trust-region-after", allow_negative_numbers = true)]
+    pub trust_region_after: Option<i64>,
     /// trust-region: the factorised preconditioner (projected, shifted)
     #[arg(long)]
     pub preconditioner: Option<String>,
@@ -166,6 +169,11 @@ impl Overrides {
                 o.reuse_factor.is_some(),
                 "--reuse-factor",
                 "solver.reuse_factor",
+            ),
+            (
+                o.trust_region_after.is_some(),
+                "--trust-region-after",
+                "solver.trust_region_after",
             ),
             (
                 o.preconditioner.is_some(),
@@ -256,6 +264,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         filter: o.filter.clone(),
         warm_start: o.warm_start,
         reuse_factor: o.reuse_factor,
+        trust_region_after: o.trust_region_after,
         preconditioner: o.preconditioner.clone(),
         ordering: o.ordering.clone(),
     };
