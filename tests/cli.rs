@@ -733,27 +733,34 @@ fn a_closed_stdout_is_not_a_panic() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
+/// `optistep run bench-cloth --resolution N --steps S [extra…] --stats FILE`: the stats file's
+/// header and rows, each field as written.
+fn bench_cloth_stats(
+    name: &str,
+    n: usize,
+    steps: usize,
+    extra: &[&str],
+) -> (Vec<String>, Vec<Vec<String>>) {
+    let stats = dir(name).join("stats.csv");
+    let (n, steps) = (n.to_string(), steps.to_string());
+    let mut args = vec!["run", "bench-cloth", "--resolution", &n, "--steps", &steps];
+    args.extend_from_slice(extra);
+    args.extend(["--stats", stats.to_str().unwrap(), "--quiet"]);
+    let o = optistep(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&stats).unwrap();
+    let mut lines = text
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect::<Vec<_>>());
+    let header = lines.next().unwrap();
+    (header, lines.collect())
+}
+
 /// The stage times of every step are disjoint: assembly + factorisation + solve + line search
 /// never exceed the step's total (the symbolic analysis of step 1 counts once).
 #[test]
 fn stage_times_never_exceed_the_total() {
-    let d = dir("stages");
-    let stats = d.join("stats.csv");
-    let o = optistep(&[
-        "run",
-        "bench-cloth",
-        "--resolution",
-        "24",
-        "--steps",
-        "4",
-        "--stats",
-        stats.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(&stats).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let (header, rows) = bench_cloth_stats("stages", 24, 4, &[]);
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
     let stages = [
         "assembly_ms",
@@ -763,22 +770,17 @@ fn stage_times_never_exceed_the_total() {
     ]
     .map(col);
     let total = col("total_ms");
-    let mut rows = 0;
-    for line in lines {
-        let f: Vec<f64> = line
-            .split(',')
-            .map(|v| v.parse().unwrap_or(f64::NAN))
-            .collect();
+    for row in &rows {
+        let f: Vec<f64> = row.iter().map(|v| v.parse().unwrap_or(f64::NAN)).collect();
         let sum: f64 = stages.iter().map(|&c| f[c]).sum();
         // Each field is printed to 1e-4 ms.
         assert!(
             sum <= f[total] + 4e-4,
-            "stages {sum} ms > total {} ms: {line}",
+            "stages {sum} ms > total {} ms: {row:?}",
             f[total]
         );
-        rows += 1;
     }
-    assert_eq!(rows, 4);
+    assert_eq!(rows.len(), 4);
 }
 
 /// A study must not reuse a reference computed for another scene: editing any term changes
@@ -1187,26 +1189,7 @@ fn a_signal_keeps_what_was_computed() {
 /// The trust region makes factorisations, solves and inner iterations all differ.
 #[test]
 fn stats_columns_are_the_librarys_counters() {
-    let d = dir("stats-columns");
-    let stats = d.join("stats.csv");
-    let o = optistep(&[
-        "run",
-        "bench-cloth",
-        "--resolution",
-        "16",
-        "--steps",
-        "3",
-        "--hessian",
-        "trust-region",
-        "--stats",
-        stats.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(&stats).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let (header, rows) = bench_cloth_stats("stats-columns", 16, 3, &["--hessian", "trust-region"]);
     assert_eq!(rows.len(), 3);
 
     let mut scene = optistep::scene::Scene::builtin("bench-cloth")
@@ -1220,11 +1203,11 @@ fn stats_columns_are_the_librarys_counters() {
         let s = sim.step().unwrap();
         assert!(s.inner_iterations > 0);
         for (name, n) in s.counts() {
-            let c = header.iter().position(|h| *h == name).expect(name);
+            let c = header.iter().position(|h| h == name).expect(name);
             assert_eq!(row[c], n.to_string(), "step {} column {name}", s.step);
         }
         for (name, _) in s.timings.stages() {
-            assert!(header.contains(&format!("{name}_ms").as_str()), "{name}_ms");
+            assert!(header.contains(&format!("{name}_ms")), "{name}_ms");
         }
         // What the names mean: every CG iteration applies the preconditioner once.
         let get = |name: &str| -> usize {
