@@ -248,6 +248,11 @@ fn count(name: &str, v: i64) -> Result<usize, SceneError> {
     usize::try_from(v).map_err(|_| field(name, format!("must be > 0, got {v}")))
 }
 
+/// A count where 0 means "none" (`warm_start`, `reuse_factor`, …).
+fn non_negative(name: &str, v: i64) -> Result<usize, SceneError> {
+    usize::try_from(v).map_err(|_| field(name, format!("must be >= 0, got {v}")))
+}
+
 impl RawScene {
     /// The scene this file describes, its names resolved; not yet range-checked.
     pub(crate) fn into_scene(self, files: Files) -> Result<Scene, SceneError> {
@@ -497,22 +502,13 @@ impl SolverKeys {
             s.inner_tolerance = t;
         }
         if let Some(n) = self.trust_region_after {
-            s.trust_region_after = usize::try_from(n).map_err(|_| {
-                super::error::field(
-                    "solver.trust_region_after",
-                    format!("must be >= 0, got {n}"),
-                )
-            })?;
+            s.trust_region_after = non_negative("solver.trust_region_after", n)?;
         }
         if let Some(n) = self.reuse_factor {
-            s.reuse_factor = usize::try_from(n).map_err(|_| {
-                super::error::field("solver.reuse_factor", format!("must be >= 0, got {n}"))
-            })?;
+            s.reuse_factor = non_negative("solver.reuse_factor", n)?;
         }
         if let Some(n) = self.warm_start {
-            s.warm_start = usize::try_from(n).map_err(|_| {
-                super::error::field("solver.warm_start", format!("must be >= 0, got {n}"))
-            })?;
+            s.warm_start = non_negative("solver.warm_start", n)?;
         }
         if let Some(p) = &self.preconditioner {
             s.preconditioner = crate::solver::Preconditioner::parse(p, "solver.preconditioner")?;
