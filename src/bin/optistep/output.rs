@@ -36,12 +36,10 @@ pub fn write_states(w: &mut impl Write, step: usize, time: f64, s: &System) -> R
 /// outcome, the stages' times ([`optistep::solver::Timings::stages`]) and the message.
 pub fn stats_header() -> String {
     let s = StepStats::default();
-    let mut h = vec!["step", "time", "status"];
-    h.extend(s.counts().map(|(name, _)| name));
-    h.extend(["criterion", "step_residual", "gradient_residual", "energy"]);
-    let stages = s.timings.stages().map(|(name, _)| format!("{name}_ms"));
-    let mut h: Vec<String> = h.into_iter().map(String::from).collect();
-    h.extend(stages);
+    let mut h: Vec<String> = ["step", "time", "status"].map(String::from).into();
+    h.extend(s.counts().map(|(name, _)| name.to_string()));
+    h.extend(["criterion", "step_residual", "gradient_residual", "energy"].map(String::from));
+    h.extend(s.timings.stages().map(|(name, _)| format!("{name}_ms")));
     h.push("message".into());
     h.join(",")
 }
