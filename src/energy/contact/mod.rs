@@ -457,17 +457,19 @@ impl SurfaceCheck {
 
 /// `−b'(0.1 d̂)/(κ d̂) = 1.8 ln 10 + 8.1`: the barrier force a tenth of `d̂` from a collider.
 const IMPACT_FORCE: f64 = 12.244653167389282;
-/// A gap below this fraction of `d̂` at an accepted Newton iterate doubles `κ` there.
+/// A gap below this fraction of `d̂` at an accepted Newton iterate, and smaller than at the
+/// iterate before, doubles `κ` there.
 const STIFFEN_BELOW: f64 = 1e-2;
 /// `κ` never exceeds this multiple of its initial value.
 const KAPPA_GROWTH: f64 = 1e8;
 
-/// The barrier stiffness `κ`: raised during a Newton solve ([`Energy::stiffen`] takes `&self`),
-/// so kept in an atomic cell; every read and write is of one `f64`.
+/// An `f64` that a Newton solve updates through `&self` ([`Energy::stiffen`]): the barrier
+/// stiffness `κ` and the closest gap it was last raised against, each kept in an atomic cell;
+/// every read and write is of one `f64`.
 #[derive(Debug, Default)]
-struct Stiffness(std::sync::atomic::AtomicU64);
+struct Shared(std::sync::atomic::AtomicU64);
 
-impl Stiffness {
+impl Shared {
     fn new(v: f64) -> Self {
         Self(std::sync::atomic::AtomicU64::new(v.to_bits()))
     }
@@ -480,13 +482,13 @@ impl Stiffness {
     }
 }
 
-impl Clone for Stiffness {
+impl Clone for Shared {
     fn clone(&self) -> Self {
         Self::new(self.get())
     }
 }
 
-impl PartialEq for Stiffness {
+impl PartialEq for Shared {
     fn eq(&self, other: &Self) -> bool {
         self.get().to_bits() == other.get().to_bits()
     }
@@ -542,8 +544,11 @@ pub struct Contact {
     colliders: Vec<Collider>,
     nodes: Vec<usize>,
     dhat: f64,
-    kappa: Stiffness,
+    kappa: Shared,
     kappa_initial: f64,
+    /// the closest gap at the last accepted iterate (or the step's start): `κ` is raised only
+    /// while the gap shrinks
+    closest: Shared,
     offsets: Vec<Vector3<f64>>,
     previous_offsets: Vec<Vector3<f64>>,
     stick_velocity: f64,
@@ -564,8 +569,9 @@ impl Contact {
             colliders,
             nodes,
             dhat,
-            kappa: Stiffness::new(kappa),
+            kappa: Shared::new(kappa),
             kappa_initial: kappa,
+            closest: Shared::new(f64::INFINITY),
             previous_offsets: offsets.clone(),
             offsets,
             stick_velocity: 1e-3,
@@ -910,7 +916,12 @@ impl Energy for Contact {
             .fold(f64::INFINITY, f64::min)
             .min(self.closest_pair(x));
         let k = self.kappa.get();
-        if closest > 0.0 && closest < STIFFEN_BELOW * self.dhat && k < self.kappa_max() {
+        // IPC's rule: only a gap that is still closing. Doubling at every iterate below the
+        // threshold ran away when the solver took short steps out of it (18 doublings in one
+        // step of cloth-sphere at N = 48 under `trust_region_after`).
+        let closing = closest < self.closest.get();
+        self.closest.set(closest);
+        if closest > 0.0 && closest < STIFFEN_BELOW * self.dhat && closing && k < self.kappa_max() {
             self.raise(2.0 * k);
             return true;
         }
@@ -952,6 +963,7 @@ impl Energy for Contact {
         if closest < 1e-3 * self.dhat {
             self.raise(2.0 * self.kappa.get());
         }
+        self.closest.set(closest);
         // Impact rule: a vertex that can reach the barrier's range this step, approaching at
         // speed a, is stopped within the step by the force at 0.1 d̂: 12.24 κ d̂ ≥ m a/h.
         if !self.masses.is_empty() && v.len() == x.len() {
@@ -1011,6 +1023,7 @@ impl Energy for Contact {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use approx::assert_relative_eq;
 
     #[test]
     fn time_of_impact_with_planes_and_spheres() {
@@ -1032,5 +1045,43 @@ mod tests {
         let dx = [0.0, 0.0, 0.0, 0.0, -1.0, 0.0];
         assert!((c.max_step_fraction(&x, &dx) - 0.9 * 0.07).abs() < 1e-12);
         assert!(c.energy(&[0.0, -0.01, 0.0, 0.0, 1.0, 0.0]).is_infinite());
+    }
+
+    /// `κ` doubles at an iterate whose gap is below 1e-2 d̂ and still closing; an iterate that
+    /// moves out (however close it still is) leaves `κ` alone, and the cap holds.
+    #[test]
+    fn kappa_doubles_only_while_a_close_gap_shrinks() {
+        let plane = Collider::fixed(Shape::Plane {
+            point: Vector3::zeros(),
+            normal: Vector3::new(0.0, 1.0, 0.0),
+        });
+        let dhat = 1e-3;
+        let mut c = Contact::new(vec![plane], vec![0], dhat, 1.0);
+        let at = |gap: f64| [0.0, gap * dhat, 0.0];
+        c.begin_step(&StepContext {
+            x: &at(0.5),
+            v: &[0.0; 3],
+            t: 0.0,
+            h: 0.01,
+        });
+        assert_relative_eq!(c.kappa.get(), 1.0);
+        // Far inside d̂ but above 1e-2 d̂: no change.
+        assert!(!c.stiffen(&at(0.05)));
+        // Below the threshold and closer than before: doubled, twice.
+        assert!(c.stiffen(&at(5e-3)));
+        assert!(c.stiffen(&at(4e-3)));
+        assert_relative_eq!(c.kappa.get(), 4.0);
+        // Moving out, still below the threshold: kept.
+        assert!(!c.stiffen(&at(6e-3)));
+        assert!(!c.stiffen(&at(8e-3)));
+        assert_relative_eq!(c.kappa.get(), 4.0);
+        // Closing again from where it last was.
+        assert!(c.stiffen(&at(7e-3)));
+        assert_relative_eq!(c.kappa.get(), 8.0);
+        // Never past KAPPA_GROWTH × the initial value.
+        for k in 0..100 {
+            c.stiffen(&at(6e-3 * 0.9f64.powi(k)));
+        }
+        assert_relative_eq!(c.kappa.get(), KAPPA_GROWTH);
     }
 }
