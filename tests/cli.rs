@@ -1066,6 +1066,11 @@ fn every_setting_has_a_validated_flag() {
             "--preconditioner: unknown preconditioner `ilu`",
         ),
         (
+            "--preconditioner-precision",
+            "half",
+            "--preconditioner-precision: unknown precision `half`",
+        ),
+        (
             "--ordering",
             "metis",
             "--ordering: unknown ordering `metis`",

@@ -620,3 +620,73 @@ fn a_long_adaptive_step_hands_over_to_the_trust_region() {
     eprintln!("d {d:e}");
     assert!(d < 5e-3, "{d:e}");
 }
+
+/// `preconditioner_precision = "single"`: the trust region's preconditioner factorised in f32.
+/// CG still runs on the f64 Hessian, so the steps converge to the same tolerance and the cloth
+/// ends where the f64 preconditioner's run does, with about as many inner iterations (an f32
+/// factor of a well-conditioned matrix preconditions as well as the f64 one). Where f32
+/// cannot resolve the projected Hessian — a 1e10 N/m spring on a 1 g node, κ ≈ 1e9 ≫ 1/ε₃₂,
+/// on which an f32 Cholesky loses every digit of the second pivot — the factorisation stays in
+/// f64, and the run is the f64 run bit for bit.
+#[test]
+fn a_single_precision_preconditioner_gives_the_same_steps() {
+    let tr = |p: optistep::solver::Precision| {
+        move |s: &mut SolverSettings| {
+            s.hessian = HessianStrategy::TrustRegion;
+            s.preconditioner_precision = p;
+        }
+    };
+    use optistep::solver::Precision::{Double, Single};
+    // 8 steps at N = 24: the cloth falls and swings, before it buckles (between steps 8 and
+    // 12, where runs that differ by round-off pick different wrinkles: `adaptive` and the
+    // trust region end 1e-3 m apart by step 12).
+    let (double, x_double) = bench_cloth_run(24, 8, tr(Double));
+    let (single, x_single) = bench_cloth_run(24, 8, tr(Single));
+    for s in &single {
+        assert_converged_descending(s);
+    }
+    let d = common::max_diff(&x_single, &x_double);
+    // Each step converges to ‖Δx‖∞ < 1e-5 m/s · h ≈ 1.7e-7 m; eight of them. (Measured:
+    // 5e-15, Newton's last iterations make both runs exact to round-off.)
+    assert!(d < 8.0 * 1.7e-7, "{d:e}");
+    assert!(d > 0.0, "identical: the f32 factor was not used");
+    let (inner_d, inner_s) = (
+        total(&double, |s| s.inner_iterations),
+        total(&single, |s| s.inner_iterations),
+    );
+    eprintln!("inner: double {inner_d} single {inner_s}");
+    assert!(
+        10 * inner_s <= 12 * inner_d,
+        "inner iterations: single {inner_s} double {inner_d}"
+    );
+
+    let run = |p: optistep::solver::Precision| {
+        let mut sys = optistep::System::new();
+        sys.add_node([0.0; 3], [0.0; 3], 1.0, true).unwrap();
+        sys.add_node([0.6, 0.8, 0.0], [0.3, -0.2, 0.1], 1e-3, false)
+            .unwrap();
+        let springs = vec![optistep::energy::Spring::new(0, 1, 1e10, 0.999)];
+        let settings = SolverSettings {
+            hessian: HessianStrategy::TrustRegion,
+            preconditioner_precision: p,
+            tolerance: 1e-6,
+            ..Default::default()
+        };
+        let mut sim = common::simulation(
+            &sys,
+            &springs,
+            Some([0.0, -9.81, 0.0]),
+            Method::BackwardEuler,
+            0.01,
+            settings,
+        );
+        let stats: Vec<_> = (0..5).map(|_| sim.step().unwrap()).collect();
+        (stats, sim.system().positions.clone())
+    };
+    let ((double, x_double), (single, x_single)) = (run(Double), run(Single));
+    assert_eq!(x_single, x_double);
+    assert_eq!(
+        total(&single, |s| s.numeric_factorizations),
+        total(&double, |s| s.numeric_factorizations)
+    );
+}

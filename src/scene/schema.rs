@@ -151,6 +151,8 @@ pub struct SolverKeys {
     pub trust_region_after: Option<i64>,
     /// `preconditioner` (trust-region)
     pub preconditioner: Option<String>,
+    /// `preconditioner_precision` (trust-region)
+    pub preconditioner_precision: Option<String>,
     /// `ordering`
     pub ordering: Option<String>,
 }
@@ -512,6 +514,10 @@ impl SolverKeys {
         }
         if let Some(p) = &self.preconditioner {
             s.preconditioner = crate::solver::Preconditioner::parse(p, "solver.preconditioner")?;
+        }
+        if let Some(p) = &self.preconditioner_precision {
+            s.preconditioner_precision =
+                crate::solver::Precision::parse(p, "solver.preconditioner_precision")?;
         }
         if let Some(o) = &self.ordering {
             s.ordering = crate::solver::ordering::Ordering::parse(o, "solver.ordering")?;

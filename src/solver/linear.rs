@@ -4,6 +4,12 @@
 //! the sparsity pattern, so it is computed once per topology; each Newton iteration then runs
 //! only the numeric factorisation into a reused buffer (faer's low-level API, no allocation)
 //! and two triangular solves.
+//!
+//! A factorisation may also be computed in single precision ([`SparseCholesky::factorize_single`]):
+//! half the memory traffic, which is what a supernodal factorisation and its solves are bound
+//! by. Its solves carry a relative error of order `ε₃₂ κ(A)` (`ε₃₂ ≈ 6e-8`), which is free where
+//! the factor only preconditions an iteration on the f64 matrix (the trust region's CG) and
+//! wrong anywhere the solve is the answer.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::sparse::linalg::cholesky::{
@@ -50,9 +56,48 @@ impl Parallelism {
 pub struct SparseCholesky {
     symbolic: SymbolicCholesky<usize>,
     factor: Vec<f64>,
+    /// the single-precision factor and the matrix's values rounded to f32 (empty until the
+    /// first single-precision factorisation)
+    factor_single: Vec<f32>,
+    values_single: Vec<f32>,
+    /// the right-hand side of a single-precision solve
+    rhs_single: Vec<f32>,
     buffer: MemBuffer,
     par: Par,
-    factored: bool,
+    factored: Option<Precision>,
+}
+
+/// The arithmetic a factorisation is computed in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Precision {
+    /// f64 (every direct Newton solve; default).
+    #[default]
+    Double,
+    /// f32 (preconditioners only).
+    Single,
+}
+
+impl Precision {
+    /// Every precision.
+    pub const ALL: [Precision; 2] = [Precision::Double, Precision::Single];
+
+    /// The scene-file name: `double` or `single`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::Double => "double",
+            Precision::Single => "single",
+        }
+    }
+
+    /// Parses a scene-file name, or an error naming `setting` and the choices.
+    pub fn parse(name: &str, setting: &str) -> Result<Self, crate::ModelError> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| {
+                crate::error::unknown_name(setting, "precision", name, &Self::ALL.map(Self::name))
+            })
+    }
 }
 
 impl std::fmt::Debug for SparseCholesky {
@@ -116,18 +161,28 @@ impl SparseCholesky {
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, par),
+            symbolic.factorize_numeric_llt_scratch::<f32>(par, Default::default()),
+            symbolic.solve_in_place_scratch::<f32>(1, par),
         ]);
         Ok(Self {
             factor: vec![0.0; symbolic.len_val()],
+            factor_single: Vec::new(),
+            values_single: Vec::new(),
+            rhs_single: Vec::new(),
             buffer: MemBuffer::new(req),
             symbolic,
             par,
-            factored: false,
+            factored: None,
         })
     }
 
     /// Whether the last factorisation succeeded (so solves are possible).
     pub fn is_factored(&self) -> bool {
+        self.factored.is_some()
+    }
+
+    /// The precision of the last successful factorisation, `None` if the last one failed.
+    pub fn precision(&self) -> Option<Precision> {
         self.factored
     }
 
@@ -143,7 +198,7 @@ impl SparseCholesky {
         let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
         let a = SparseColMatRef::new(pattern, values);
         let stack = MemStack::new(&mut self.buffer);
-        self.factored = self
+        let ok = self
             .symbolic
             .factorize_numeric_llt(
                 &mut self.factor,
@@ -155,24 +210,82 @@ impl SparseCholesky {
                 Default::default(),
             )
             .is_ok();
-        self.factored
+        self.factored = ok.then_some(Precision::Double);
+        ok
     }
 
-    /// Solves `A x = b` in place with the last successful factorisation.
-    pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
-        assert!(
-            self.factored,
-            "solve_in_place before a successful factorize"
-        );
-        let n = rhs.len();
-        let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.factor);
+    /// [`SparseCholesky::factorize`] in f32: `values` rounded to single precision, factorised
+    /// in single precision. `false` if that matrix is not numerically positive definite in f32
+    /// — which a positive definite `A` with `κ(A) ≳ 1/ε₃₂` can be; callers that need a factor
+    /// then retry in f64.
+    pub fn factorize_single(
+        &mut self,
+        col_ptr: &[usize],
+        row_idx: &[usize],
+        values: &[f64],
+    ) -> bool {
+        let n = self.symbolic.nrows();
+        self.values_single.clear();
+        self.values_single.extend(values.iter().map(|&v| v as f32));
+        if self.values_single.iter().any(|v| !v.is_finite()) {
+            // A value beyond f32's range.
+            self.factored = None;
+            return false;
+        }
+        self.factor_single.resize(self.symbolic.len_val(), 0.0);
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+        let a = SparseColMatRef::new(pattern, &self.values_single);
         let stack = MemStack::new(&mut self.buffer);
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, n, 1),
-            self.par,
-            stack,
-        );
+        let ok = self
+            .symbolic
+            .factorize_numeric_llt(
+                &mut self.factor_single,
+                a,
+                Side::Lower,
+                Default::default(),
+                self.par,
+                stack,
+                Default::default(),
+            )
+            .is_ok();
+        self.factored = ok.then_some(Precision::Single);
+        ok
+    }
+
+    /// Solves `A x = b` in place with the last successful factorisation (in its precision;
+    /// `rhs` rounded to f32 and the result widened back for a single-precision factor).
+    pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        let n = rhs.len();
+        let stack = MemStack::new(&mut self.buffer);
+        match self.factored {
+            Some(Precision::Double) => {
+                let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.factor);
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(rhs, n, 1),
+                    self.par,
+                    stack,
+                );
+            }
+            Some(Precision::Single) => {
+                self.rhs_single.clear();
+                self.rhs_single.extend(rhs.iter().map(|&v| v as f32));
+                let llt = faer::sparse::linalg::cholesky::LltRef::new(
+                    &self.symbolic,
+                    &self.factor_single,
+                );
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(&mut self.rhs_single, n, 1),
+                    self.par,
+                    stack,
+                );
+                for (r, &s) in rhs.iter_mut().zip(&self.rhs_single) {
+                    *r = f64::from(s);
+                }
+            }
+            None => panic!("solve_in_place before a successful factorize"),
+        }
     }
 }
 
@@ -202,5 +315,64 @@ mod tests {
             assert_relative_eq!(r, 0.0, epsilon = 1e-14);
         }
         assert!(!chol.factorize(&col_ptr, &row_idx, &[4.0, 1.0, -3.0, 1.0, 2.0]));
+    }
+
+    /// The 1-D Laplacian `tridiag(−1, 2 + σ, −1)` of size `n`, lower triangle by columns.
+    fn laplacian(n: usize, sigma: f64) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+        let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
+        for j in 0..n {
+            row_idx.push(j);
+            values.push(2.0 + sigma);
+            if j + 1 < n {
+                row_idx.push(j + 1);
+                values.push(-1.0);
+            }
+            col_ptr.push(row_idx.len());
+        }
+        (col_ptr, row_idx, values)
+    }
+
+    #[test]
+    fn a_single_precision_factor_solves_to_f32_accuracy() {
+        // σ = 0.01: κ ≤ (4 + σ)/σ ≈ 400, so the f32 solve's relative error is at most of
+        // order κ ε₃₂ ≈ 2.4e-5; the f64 one is at round-off.
+        let n = 200;
+        let (col_ptr, row_idx, values) = laplacian(n, 0.01);
+        let mut chol =
+            SparseCholesky::analyse(n, &col_ptr, &row_idx, Parallelism::Sequential).unwrap();
+        let b: Vec<f64> = (0..n).map(|i| (0.1 * i as f64).sin()).collect();
+        let solve = |chol: &mut SparseCholesky| {
+            let mut x = b.clone();
+            chol.solve_in_place(&mut x);
+            x
+        };
+        assert!(chol.factorize(&col_ptr, &row_idx, &values));
+        assert_eq!(chol.precision(), Some(Precision::Double));
+        let exact = solve(&mut chol);
+        assert!(chol.factorize_single(&col_ptr, &row_idx, &values));
+        assert_eq!(chol.precision(), Some(Precision::Single));
+        let single = solve(&mut chol);
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let diff: Vec<f64> = single.iter().zip(&exact).map(|(a, b)| a - b).collect();
+        let relative = norm(&diff) / norm(&exact);
+        assert!(relative < 400.0 * f64::from(f32::EPSILON), "{relative:e}");
+        // Not an f64 solve in disguise.
+        assert!(relative > 1e-12, "{relative:e}");
+    }
+
+    #[test]
+    fn a_single_precision_factorisation_fails_where_f32_cannot_resolve_the_matrix() {
+        // [[1, 1 − 1e-9], [1 − 1e-9, 1]] has eigenvalues 2 and 1e-9: positive definite in f64,
+        // singular once 1 − 1e-9 rounds to 1 in f32.
+        let (col_ptr, row_idx) = ([0, 2, 3], [0, 1, 1]);
+        let values = [1.0, 1.0 - 1e-9, 1.0];
+        let mut chol =
+            SparseCholesky::analyse(2, &col_ptr, &row_idx, Parallelism::Sequential).unwrap();
+        assert!(!chol.factorize_single(&col_ptr, &row_idx, &values));
+        assert!(!chol.is_factored());
+        assert!(chol.factorize(&col_ptr, &row_idx, &values));
+        // A value beyond f32's range is a failure, not an infinite factor.
+        assert!(!chol.factorize_single(&col_ptr, &row_idx, &[1e39, 0.0, 1.0]));
+        assert_eq!(chol.precision(), None);
     }
 }

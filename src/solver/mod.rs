@@ -100,7 +100,7 @@ impl HessianStrategy {
 }
 pub use incremental_potential::IncrementalPotential;
 pub use line_search::LineSearchKind;
-pub use linear::Parallelism;
+pub use linear::{Parallelism, Precision};
 pub use newton::{Failure, Newton, NewtonCache};
 pub use stats::{Criterion, IterationRecord, StepStats, StepStatus, Timings};
 
@@ -308,6 +308,12 @@ pub struct SolverSettings {
     pub reuse_factor: usize,
     /// `trust-region`: the matrix factorised as preconditioner (default projected)
     pub preconditioner: Preconditioner,
+    /// `trust-region` (and `trust_region_after`): the arithmetic of the preconditioner's
+    /// factorisation (default double). `single` halves the memory traffic of the factorisation
+    /// and of the one solve per CG iteration; CG still runs on the f64 Hessian, so only the
+    /// preconditioner is rounded. A projected preconditioner that fails to factorise in f32
+    /// is refactorised in f64, and f64 is used for the rest of the simulation.
+    pub preconditioner_precision: Precision,
     /// `adaptive`: after this many Newton iterations in one step, the rest of the step takes
     /// `trust-region` directions (its preconditioner and budgets apply; 0: never, the default)
     pub trust_region_after: usize,
@@ -335,6 +341,7 @@ impl Default for SolverSettings {
             reuse_factor: 0,
             trust_region_after: 0,
             preconditioner: Preconditioner::Projected,
+            preconditioner_precision: Precision::Double,
             ordering: ordering::Ordering::Amd,
         }
     }

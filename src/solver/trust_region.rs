@@ -24,7 +24,7 @@
 
 use super::krylov::{self, Exit, Limits};
 use super::newton::NewtonCache;
-use super::{IncrementalPotential, Preconditioner, SolverSettings, StepStats};
+use super::{IncrementalPotential, Precision, Preconditioner, SolverSettings, StepStats};
 use nalgebra::DVector;
 use std::time::Instant;
 
@@ -40,6 +40,36 @@ const FRESH_CAP: usize = 200;
 const MIN_RADIUS: f64 = 2.0;
 /// Largest relative shift of a shifted preconditioner before the projected one is used.
 const SHIFT_MAX: f64 = 1e2;
+
+/// Largest bound on `κ(P)` for which the projected preconditioner is factorised in f32 when
+/// `preconditioner_precision = "single"`: its solves are then accurate to `κ ε₃₂ ≲ 0.06`
+/// relative, plenty for a preconditioner. Above it (stiff membranes, a stiffened barrier: on
+/// such matrices f32 pivots lose every digit and may still come out positive, a factor that
+/// preconditions nothing) the factorisation is in f64.
+const SINGLE_MAX_CONDITION: f64 = 1e6;
+
+/// An upper bound on the condition number of the projected preconditioner `P` (lower triangle
+/// `values` on `pattern`), whose element Hessians are all PSD on top of the inertia `w`:
+/// `λ_max(P) ≤ maxᵢ Σⱼ |Pᵢⱼ|` (Gershgorin) and `λ_min(P) ≥ minᵢ wᵢ` (`P − diag(w)` is PSD).
+pub(crate) fn condition_bound(
+    pattern: &super::assembly::HessianPattern,
+    values: &[f64],
+    inertia: &[f64],
+) -> f64 {
+    let mut rows = vec![0.0f64; pattern.n];
+    for j in 0..pattern.n {
+        let column = pattern.col_ptr[j]..pattern.col_ptr[j + 1];
+        for (&i, v) in pattern.row_idx[column.clone()].iter().zip(&values[column]) {
+            rows[i] += v.abs();
+            if i != j {
+                rows[j] += v.abs();
+            }
+        }
+    }
+    let largest = rows.iter().copied().fold(0.0f64, f64::max);
+    let smallest = inertia.iter().copied().fold(f64::INFINITY, f64::min);
+    largest / smallest
+}
 
 /// What the trust region keeps between iterations and time steps.
 #[derive(Clone, Debug, Default)]
@@ -140,8 +170,19 @@ impl NewtonCache {
         });
         stats.timings.assembly += t.elapsed();
         let t = Instant::now();
+        // f32 only where it provably resolves the matrix.
+        let single = settings.preconditioner_precision == Precision::Single
+            && condition_bound(pattern, &self.tr.projected, ip.inertia()) <= SINGLE_MAX_CONDITION;
         stats.numeric_factorizations += 1;
-        let ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.tr.projected);
+        let mut ok =
+            single && chol.factorize_single(&pattern.col_ptr, &pattern.row_idx, &self.tr.projected);
+        if single && !ok {
+            // Not expected below the bound; f64 does what f32 could not.
+            stats.numeric_factorizations += 1;
+        }
+        if !ok {
+            ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.tr.projected);
+        }
         stats.timings.factorization += t.elapsed();
         self.tr.factored = ok;
         ok

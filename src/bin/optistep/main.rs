@@ -105,6 +105,9 @@ pub struct Overrides {
     /// trust-region: the factorised preconditioner (projected, shifted)
     #[arg(long)]
     pub preconditioner: Option<String>,
+    /// trust-region: the preconditioner factorisation's arithmetic (double, single)
+    #[arg(long = "preconditioner-precision")]
+    pub preconditioner_precision: Option<String>,
     /// fill-reducing ordering (amd, nested-dissection)
     #[arg(long)]
     pub ordering: Option<String>,
@@ -179,6 +182,11 @@ impl Overrides {
                 o.preconditioner.is_some(),
                 "--preconditioner",
                 "solver.preconditioner",
+            ),
+            (
+                o.preconditioner_precision.is_some(),
+                "--preconditioner-precision",
+                "solver.preconditioner_precision",
             ),
             (o.ordering.is_some(), "--ordering", "solver.ordering"),
         ]
@@ -266,6 +274,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         reuse_factor: o.reuse_factor,
         trust_region_after: o.trust_region_after,
         preconditioner: o.preconditioner.clone(),
+        preconditioner_precision: o.preconditioner_precision.clone(),
         ordering: o.ordering.clone(),
     };
     scene.apply_overrides(&integrator, &solver, o.resolution, &names)
