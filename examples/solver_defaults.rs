@@ -10,6 +10,10 @@
 //!
 //!     cargo run --release --example solver_defaults [-- VARIANT,… [SCENE,…]]
 //!
+//! `SKIP_STABILITY=1` in the environment leaves out the stability suite (for counting
+//! iterations on a few scenes). Per step it also reports triangular solves and inner (CG)
+//! iterations, where the trust region's cost goes.
+//!
 //! Variants are `[solver]` settings written as `hessian[+key=value…]`, e.g.
 //! `adaptive`, `projected`, `levenberg-marquardt`, `trust-region+preconditioner=shifted`,
 //! `projected+filter=absolute`. Scenes are `bench-32`, `bench-64`, `bench-81`,
@@ -56,10 +60,12 @@ fn variant(
         match k {
             "filter" => keys.filter = Some(v.into()),
             "preconditioner" => keys.preconditioner = Some(v.into()),
+            "preconditioner_precision" => keys.preconditioner_precision = Some(v.into()),
             "warm_start" => keys.warm_start = Some(v.parse()?),
             "initial_guess" => keys.initial_guess = Some(v.into()),
             "ordering" => keys.ordering = Some(v.into()),
             "refactor_after" => keys.refactor_after = Some(v.parse()?),
+            "reuse_factor" => keys.reuse_factor = Some(v.parse()?),
             "trust_region_after" => keys.trust_region_after = Some(v.parse()?),
             "line_search" => keys.line_search = Some(v.into()),
             _ => return Err(format!("`{k}`: not a key this sweep sets").into()),
@@ -89,8 +95,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(str::to_string)
         .collect();
     println!(
-        "{:<34} {:<17} {:>8} {:>8} {:>9} {:>10} {:>9}  outcome",
-        "variant", "scene", "its/step", "fact/st", "max its", "ms/step", "gap/d̂"
+        "{:<34} {:<17} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9}  outcome",
+        "variant",
+        "scene",
+        "its/step",
+        "fact/st",
+        "solv/st",
+        "inner/st",
+        "max its",
+        "ms/step",
+        "gap/d̂"
     );
     for v in &variants {
         let mut total = 0.0;
@@ -102,6 +116,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.solver.max_iterations = SolverSettings::default().max_iterations;
             let mut sim = s.simulation()?;
             let (mut its, mut fact, mut worst) = (0usize, 0usize, 0usize);
+            let (mut solves, mut inner) = (0usize, 0usize);
             let mut gap = f64::INFINITY;
             let mut outcome = "converged".to_string();
             let start = Instant::now();
@@ -111,6 +126,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     Ok(st) => {
                         its += st.newton_iterations;
                         fact += st.numeric_factorizations;
+                        solves += st.solves;
+                        inner += st.inner_iterations;
                         worst = worst.max(st.newton_iterations);
                         if let StepStatus::Unconverged(why) = &st.status {
                             outcome = format!("step {} unconverged: {why}", st.step);
@@ -133,11 +150,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let n = done.max(1) as f64;
             println!(
-                "{:<34} {:<17} {:>8.1} {:>8.1} {:>9} {:>10.1} {:>9.2e}  {}",
+                "{:<34} {:<17} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9} {:>10.1} {:>9.2e}  {}",
                 v,
                 name,
                 its as f64 / n,
                 fact as f64 / n,
+                solves as f64 / n,
+                inner as f64 / n,
                 worst,
                 1e3 * wall / n,
                 gap / s.contact.distance,
@@ -150,7 +169,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..variant(v, &SolverSettings::default())?
         };
         let mut verdicts = Vec::new();
-        for case in stability::suite()? {
+        let suite = if std::env::var_os("SKIP_STABILITY").is_some() {
+            Vec::new()
+        } else {
+            stability::suite()?
+        };
+        for case in suite {
             for m in [Method::BackwardEuler, Method::Bdf2] {
                 let o = stability::run_case(&case, m, &settings);
                 if o.verdict != stability::Verdict::Stable {
@@ -158,11 +182,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
+        let stability = if std::env::var_os("SKIP_STABILITY").is_some() {
+            "skipped".to_string()
+        } else {
+            format!("not stable: {verdicts:?}")
+        };
         println!(
-            "{v}: total {total:.1} s over {} scenes; failed on {:?}; stability (BE, BDF2) not stable: {:?}\n",
+            "{v}: total {total:.1} s over {} scenes; failed on {:?}; stability (BE, BDF2) {}\n",
             scenes.len(),
             failed,
-            verdicts
+            stability
         );
     }
     Ok(())
