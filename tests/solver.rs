@@ -690,3 +690,23 @@ fn a_single_precision_preconditioner_gives_the_same_steps() {
         total(&double, |s| s.numeric_factorizations)
     );
 }
+
+/// `trust_region_after`: a trust-region direction along which the line search finds no
+/// decrease (near convergence, where a loosely solved step's decrease is below round-off)
+/// hands the rest of the step back to exact Newton instead of failing it. Cloth-sphere at 48²
+/// under `trust_region_after = 4` with the f32 preconditioner failed so at step 11 on the
+/// machine this was measured on (|∇g| 7e-5, slope −1e-10); every step converges now.
+#[test]
+fn the_hybrid_hands_a_stalled_step_back_to_newton() {
+    use optistep::scene::{builtin, Scene};
+    let mut scene = Scene::parse(builtin("cloth-sphere").unwrap()).unwrap();
+    scene.set_resolution(48).unwrap();
+    scene.solver.trust_region_after = 4;
+    scene.solver.preconditioner_precision = optistep::solver::Precision::Single;
+    scene.solver.max_iterations = 100;
+    let mut sim = scene.simulation().unwrap();
+    for step in 1..=11 {
+        let s = sim.step().unwrap_or_else(|e| panic!("{e}"));
+        assert_ne!(s.criterion, Criterion::None, "step {step}");
+    }
+}

@@ -439,6 +439,20 @@ pub struct Newton<'c> {
     full_step: bool,
     /// chord steps taken since the last factorisation
     reused: usize,
+    /// `trust_region_after`: where this step stands in the hand-over
+    handover: Handover,
+}
+
+/// Where a step of `adaptive` with `trust_region_after` stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Handover {
+    /// still taking adaptive directions
+    Adaptive,
+    /// taking trust-region directions
+    TrustRegion,
+    /// handed back to adaptive after a trust-region direction along which the line search
+    /// found no decrease; adaptive for the rest of the step
+    Back,
 }
 
 impl<'c> Newton<'c> {
@@ -462,6 +476,7 @@ impl<'c> Newton<'c> {
             step_converged: false,
             full_step: false,
             reused: 0,
+            handover: Handover::Adaptive,
             outcome: None,
             start: Instant::now(),
             previous_step: None,
@@ -651,10 +666,12 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             }
             None => {
                 self.reused = 0;
-                if self.settings.hessian == HessianStrategy::Adaptive
+                if self.handover == Handover::Adaptive
+                    && self.settings.hessian == HessianStrategy::Adaptive
                     && self.settings.trust_region_after > 0
                     && self.stats.newton_iterations >= self.settings.trust_region_after
                 {
+                    self.handover = Handover::TrustRegion;
                     // A step this long is buckling or creeping into contact: the rest of it
                     // follows negative curvature inside a trust region instead of shifting.
                     // The region starts as the trust region's own steps do (no forcing
@@ -775,6 +792,16 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 }
                 let kv = kv!("residual" => residual; "alpha" => alpha; "gradient" => gnorm;);
                 Ok((state.param(y_new).cost(c_new), Some(kv)))
+            }
+            Err(_) if self.handover == Handover::TrustRegion && !self.step_converged => {
+                // No decrease along the trust region's direction: near convergence a loosely
+                // solved step whose decrease is below round-off (cloth-sphere at N = 48, step 11:
+                // |∇g| 7e-5, slope −1e-10). Exact Newton, whose direction the convergence test
+                // can judge, finishes the step.
+                self.handover = Handover::Back;
+                self.settings.hessian = HessianStrategy::Adaptive;
+                self.gradient = Some(grad);
+                Ok((state.param(y).cost(cost), None))
             }
             Err(_) if chord_used && !self.step_converged => {
                 // The old factor's direction failed: the next iteration factorises afresh.
