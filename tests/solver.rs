@@ -401,6 +401,8 @@ fn chord_steps_reuse_the_factor_and_end_at_the_same_steps() {
         bench_cloth_run(24, 8, |s| {
             s.tolerance = tolerance;
             s.reuse_factor = reuse;
+            // adaptive's own iterations only (the trust region reuses its factor its own way)
+            s.trust_region_after = Some(0);
         })
     };
     let (plain, x_plain) = run(0);
@@ -592,8 +594,12 @@ fn the_iteration_history_accounts_for_every_factorisation() {
 #[test]
 fn a_long_adaptive_step_hands_over_to_the_trust_region() {
     let k = 4;
-    let (hybrid, x) = bench_cloth_run(32, 30, |s| s.trust_region_after = k);
-    let (adaptive, x_adaptive) = bench_cloth_run(32, 30, |_| {});
+    // With the f64 preconditioner: the f32 one takes other wrinkles (its longest step is 29).
+    let (hybrid, x) = bench_cloth_run(32, 30, |s| {
+        s.trust_region_after = Some(k);
+        s.preconditioner_precision = optistep::solver::Precision::Double;
+    });
+    let (adaptive, x_adaptive) = bench_cloth_run(32, 30, |s| s.trust_region_after = Some(0));
     for s in &hybrid {
         assert_converged_descending(s);
         if s.newton_iterations <= k {
@@ -701,7 +707,7 @@ fn the_hybrid_hands_a_stalled_step_back_to_newton() {
     use optistep::scene::{builtin, Scene};
     let mut scene = Scene::parse(builtin("cloth-sphere").unwrap()).unwrap();
     scene.set_resolution(48).unwrap();
-    scene.solver.trust_region_after = 4;
+    scene.solver.trust_region_after = Some(4);
     scene.solver.preconditioner_precision = optistep::solver::Precision::Single;
     scene.solver.max_iterations = 100;
     let mut sim = scene.simulation().unwrap();

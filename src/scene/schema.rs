@@ -504,7 +504,7 @@ impl SolverKeys {
             s.inner_tolerance = t;
         }
         if let Some(n) = self.trust_region_after {
-            s.trust_region_after = non_negative("solver.trust_region_after", n)?;
+            s.trust_region_after = Some(non_negative("solver.trust_region_after", n)?);
         }
         if let Some(n) = self.reuse_factor {
             s.reuse_factor = non_negative("solver.reuse_factor", n)?;

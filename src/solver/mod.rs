@@ -308,15 +308,17 @@ pub struct SolverSettings {
     pub reuse_factor: usize,
     /// `trust-region`: the matrix factorised as preconditioner (default projected)
     pub preconditioner: Preconditioner,
-    /// `trust-region` (and `trust_region_after`): the arithmetic of the preconditioner's
-    /// factorisation (default double). `single` halves the memory traffic of the factorisation
-    /// and of the one solve per CG iteration; CG still runs on the f64 Hessian, so only the
-    /// preconditioner is rounded. A projected preconditioner that fails to factorise in f32
-    /// is refactorised in f64, and f64 is used for the rest of the simulation.
+    /// `trust-region` (and `adaptive`'s hand-over to it): the arithmetic of the projected
+    /// preconditioner's factorisation (default single). `single` halves the memory traffic of
+    /// the factorisation and of the one solve per CG iteration; CG still runs on the f64
+    /// Hessian, so only the preconditioner is rounded. Only where a cheap bound proves f32
+    /// resolves the matrix (`κ ≤ 1e6`); f64 otherwise, and always for `shifted`.
     pub preconditioner_precision: Precision,
     /// `adaptive`: after this many Newton iterations in one step, the rest of the step takes
-    /// `trust-region` directions (its preconditioner and budgets apply; 0: never, the default)
-    pub trust_region_after: usize,
+    /// `trust-region` directions (its preconditioner and budgets apply). `None`: the default,
+    /// [`TRUST_REGION_AFTER`]; `Some(0)`: never. Only `adaptive` hands over: `Some(k > 0)`
+    /// with another strategy is an error.
+    pub trust_region_after: Option<usize>,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
     pub ordering: ordering::Ordering,
 }
@@ -339,15 +341,30 @@ impl Default for SolverSettings {
             filter: Filter::Clamp,
             warm_start: 0,
             reuse_factor: 0,
-            trust_region_after: 0,
+            trust_region_after: None,
             preconditioner: Preconditioner::Projected,
-            preconditioner_precision: Precision::Double,
+            preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,
         }
     }
 }
 
+/// `adaptive`'s default hand-over to the trust region, in Newton iterations per step. Chosen by
+/// issue 10's rule (least total time over the benchmark cloth at N = 32, 64, 81 and both
+/// spheres at 48², every stability verdict kept), measured 2026-12-16: 2 and 3 hit the cap at
+/// N = 64, 6 took more factorisations than 4 (12.8 against 12.0 per step at N = 64).
+pub const TRUST_REGION_AFTER: usize = 4;
+
 impl SolverSettings {
+    /// Newton iterations after which a step hands over to the trust region (0: never): the
+    /// setting or its default for `adaptive`, 0 for every other strategy.
+    pub fn handover_after(&self) -> usize {
+        match self.hessian {
+            HessianStrategy::Adaptive => self.trust_region_after.unwrap_or(TRUST_REGION_AFTER),
+            _ => 0,
+        }
+    }
+
     /// Checks every field, naming the first bad one.
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |setting: &str, problem: String| {
@@ -383,7 +400,9 @@ impl SolverSettings {
                 format!("must be in (0, 1), got {}", self.inner_tolerance),
             );
         }
-        if self.trust_region_after > 0 && self.hessian != HessianStrategy::Adaptive {
+        if self.trust_region_after.is_some_and(|k| k > 0)
+            && self.hessian != HessianStrategy::Adaptive
+        {
             return bad(
                 "solver.trust_region_after",
                 format!(

@@ -666,10 +666,10 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             }
             None => {
                 self.reused = 0;
+                let after = self.settings.handover_after();
                 if self.handover == Handover::Adaptive
-                    && self.settings.hessian == HessianStrategy::Adaptive
-                    && self.settings.trust_region_after > 0
-                    && self.stats.newton_iterations >= self.settings.trust_region_after
+                    && after > 0
+                    && self.stats.newton_iterations >= after
                 {
                     self.handover = Handover::TrustRegion;
                     // A step this long is buckling or creeping into contact: the rest of it
