@@ -194,22 +194,13 @@ impl SparseCholesky {
     /// Factorises `A = L Lᵀ` for the lower triangle `values` on the analysed pattern. Returns
     /// `false` if `A` is not (numerically) positive definite.
     pub fn factorize(&mut self, col_ptr: &[usize], row_idx: &[usize], values: &[f64]) -> bool {
-        let n = self.symbolic.nrows();
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
-        let a = SparseColMatRef::new(pattern, values);
-        let stack = MemStack::new(&mut self.buffer);
-        let ok = self
-            .symbolic
-            .factorize_numeric_llt(
-                &mut self.factor,
-                a,
-                Side::Lower,
-                Default::default(),
-                self.par,
-                stack,
-                Default::default(),
-            )
-            .is_ok();
+        let ok = numeric_llt(
+            &self.symbolic,
+            &mut self.factor,
+            (col_ptr, row_idx, values),
+            self.par,
+            &mut self.buffer,
+        );
         self.factored = ok.then_some(Precision::Double);
         ok
     }
@@ -224,7 +215,6 @@ impl SparseCholesky {
         row_idx: &[usize],
         values: &[f64],
     ) -> bool {
-        let n = self.symbolic.nrows();
         self.values_single.clear();
         self.values_single.extend(values.iter().map(|&v| v as f32));
         if self.values_single.iter().any(|v| !v.is_finite()) {
@@ -233,21 +223,13 @@ impl SparseCholesky {
             return false;
         }
         self.factor_single.resize(self.symbolic.len_val(), 0.0);
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
-        let a = SparseColMatRef::new(pattern, &self.values_single);
-        let stack = MemStack::new(&mut self.buffer);
-        let ok = self
-            .symbolic
-            .factorize_numeric_llt(
-                &mut self.factor_single,
-                a,
-                Side::Lower,
-                Default::default(),
-                self.par,
-                stack,
-                Default::default(),
-            )
-            .is_ok();
+        let ok = numeric_llt(
+            &self.symbolic,
+            &mut self.factor_single,
+            (col_ptr, row_idx, &self.values_single),
+            self.par,
+            &mut self.buffer,
+        );
         self.factored = ok.then_some(Precision::Single);
         ok
     }
@@ -287,6 +269,31 @@ impl SparseCholesky {
             None => panic!("solve_in_place before a successful factorize"),
         }
     }
+}
+
+/// The numeric LLᵀ of the lower triangle `(col_ptr, row_idx, values)` into `factor`, in `T`'s
+/// arithmetic; `false` if a pivot is not positive.
+fn numeric_llt<T: faer::traits::ComplexField>(
+    symbolic: &SymbolicCholesky<usize>,
+    factor: &mut [T],
+    (col_ptr, row_idx, values): (&[usize], &[usize], &[T]),
+    par: Par,
+    buffer: &mut MemBuffer,
+) -> bool {
+    let n = symbolic.nrows();
+    let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    let a = SparseColMatRef::new(pattern, values);
+    symbolic
+        .factorize_numeric_llt(
+            factor,
+            a,
+            Side::Lower,
+            Default::default(),
+            par,
+            MemStack::new(buffer),
+            Default::default(),
+        )
+        .is_ok()
 }
 
 #[cfg(test)]
