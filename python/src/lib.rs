@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 8] = [
+const KEYWORDS: [(&str, &str, Kind); 10] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -29,6 +29,16 @@ const KEYWORDS: [(&str, &str, Kind); 8] = [
     ("hessian", "solver.hessian", Kind::Text),
     ("tolerance", "solver.tolerance", Kind::Number),
     ("max_iterations", "solver.max_iterations", Kind::Integer),
+    (
+        "trust_region_after",
+        "solver.trust_region_after",
+        Kind::Integer,
+    ),
+    (
+        "preconditioner_precision",
+        "solver.preconditioner_precision",
+        Kind::Text,
+    ),
     ("resolution", "cloth.resolution", Kind::Integer),
 ];
 
@@ -80,6 +90,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                     match name {
                         "steps" => integrator.steps = Some(v),
                         "max_iterations" => solver.max_iterations = Some(v),
+                        "trust_region_after" => solver.trust_region_after = Some(v),
                         _ => {
                             if v < 2 {
                                 return Err(value_error(format!(
@@ -95,6 +106,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                     match name {
                         "method" => integrator.method = Some(v),
                         "line_search" => solver.line_search = Some(v),
+                        "preconditioner_precision" => solver.preconditioner_precision = Some(v),
                         _ => solver.hessian = Some(v),
                     }
                 }
@@ -505,7 +517,8 @@ impl PyScene {
     /// A built-in scene by name (see `optistep.scenes()`) or a TOML scene file by path; files a
     /// scene names (meshes) are relative to its folder. Keyword arguments override its settings
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
-    /// `tolerance`, `max_iterations`, `resolution`.
+    /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner_precision`,
+    /// `resolution`.
     #[staticmethod]
     #[pyo3(signature = (spec, **overrides))]
     fn load(spec: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -789,6 +802,16 @@ impl PyScene {
     #[getter]
     fn hessian(&self) -> &'static str {
         self.scene.solver.hessian.name()
+    }
+    /// Newton iterations after which a step of `adaptive` hands over to the trust region (0:
+    /// never; always 0 for the other strategies).
+    #[getter]
+    fn trust_region_after(&self) -> usize {
+        self.scene.solver.handover_after()
+    }
+    #[getter]
+    fn preconditioner_precision(&self) -> &'static str {
+        self.scene.solver.preconditioner_precision.name()
     }
 
     /// A simulation of the scene at its initial state, with `energies` (objects with

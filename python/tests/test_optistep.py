@@ -60,6 +60,12 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", line_search="sideways")
     with pytest.raises(ValueError, match=r"^max_iterations: must be an integer"):
         optistep.Scene.load("cloth", max_iterations=2.5)
+    with pytest.raises(ValueError, match=r"^trust_region_after: must be >= 0, got -1"):
+        optistep.Scene.load("cloth", trust_region_after=-1)
+    with pytest.raises(ValueError, match=r"^trust_region_after: hands `adaptive` over"):
+        optistep.Scene.load("cloth", hessian="projected", trust_region_after=3)
+    with pytest.raises(ValueError, match=r"^preconditioner_precision: unknown precision `half`"):
+        optistep.Scene.load("cloth", preconditioner_precision="half")
     with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
         optistep.Scene.load("cloth", dtt=0.01)
     with pytest.raises(ValueError, match=r"neither a file nor a built-in scene"):
@@ -536,3 +542,19 @@ def test_studies_plot_nothing_unless_asked_and_then_what_the_cli_writes(tmp_path
     rows = optistep.study.tolerance(scene, t_end=0.2, out=str(tmp_path / "tol"))
     assert len(read_csv(tmp_path / "tol" / "tolerance.csv")) == len(rows["method"])
     assert (tmp_path / "tol" / "tolerance.png").is_file()
+
+
+def test_the_hand_over_keywords_take_effect():
+    default = optistep.Scene.load("bench-cloth", resolution=24)
+    assert default.trust_region_after == 4 and default.preconditioner_precision == "single"
+    off = optistep.Scene.load(
+        "bench-cloth", resolution=24, trust_region_after=0, preconditioner_precision="double"
+    )
+    assert off.trust_region_after == 0 and off.preconditioner_precision == "double"
+    assert optistep.Scene.load("cloth", hessian="projected").trust_region_after == 0
+    # Without the hand-over no step runs an inner (CG) iteration; with it, the long steps do.
+    sim_off, sim_on = off.simulation(), default.simulation()
+    off_inner = [sim_off.step()["inner_iterations"] for _ in range(15)]
+    on_inner = [sim_on.step()["inner_iterations"] for _ in range(15)]
+    assert sum(off_inner) == 0
+    assert sum(on_inner) > 0
