@@ -12,9 +12,10 @@
 //!
 //! On the benchmark cloth at N = 64 without the default hand-over to the trust region (a copy
 //! of `scenes/bench-cloth.toml` with `trust_region_after = 0`; step 30: 61 iterations) it shows
-//! the two phases issue 10's notes describe: shifted iterations (μ = 1e-4…1e-2) while the buckling cloth's Hessian is
-//! indefinite, most retrying a smaller μ once, then exact Newton (μ at its 1e-8 floor) taking
-//! many short steps, some cut by the line search, before the quadratic end game.
+//! the two phases issue 10's notes describe: shifted iterations (μ = 1e-4…1e-2) while the
+//! buckling cloth's Hessian is indefinite, most retrying a smaller μ once, then exact Newton (μ
+//! at its 1e-8 floor) taking many short steps, some cut by the line search, before the
+//! quadratic end game.
 
 use optistep::scene::{Scene, SolverKeys};
 

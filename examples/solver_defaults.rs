@@ -169,7 +169,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..variant(v, &SolverSettings::default())?
         };
         let mut verdicts = Vec::new();
-        let suite = if std::env::var_os("SKIP_STABILITY").is_some() {
+        let skip_stability = std::env::var_os("SKIP_STABILITY").is_some();
+        let suite = if skip_stability {
             Vec::new()
         } else {
             stability::suite()?
@@ -182,7 +183,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
-        let stability = if std::env::var_os("SKIP_STABILITY").is_some() {
+        let stability = if skip_stability {
             "skipped".to_string()
         } else {
             format!("not stable: {verdicts:?}")

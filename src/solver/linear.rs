@@ -237,30 +237,25 @@ impl SparseCholesky {
     /// Solves `A x = b` in place with the last successful factorisation (in its precision;
     /// `rhs` rounded to f32 and the result widened back for a single-precision factor).
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
-        let n = rhs.len();
-        let stack = MemStack::new(&mut self.buffer);
         match self.factored {
             Some(Precision::Double) => {
-                let llt = faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.factor);
-                llt.solve_in_place_with_conj(
-                    Conj::No,
-                    MatMut::from_column_major_slice_mut(rhs, n, 1),
+                triangular_solves(
+                    &self.symbolic,
+                    &self.factor,
+                    rhs,
                     self.par,
-                    stack,
+                    &mut self.buffer,
                 );
             }
             Some(Precision::Single) => {
                 self.rhs_single.clear();
                 self.rhs_single.extend(rhs.iter().map(|&v| v as f32));
-                let llt = faer::sparse::linalg::cholesky::LltRef::new(
+                triangular_solves(
                     &self.symbolic,
                     &self.factor_single,
-                );
-                llt.solve_in_place_with_conj(
-                    Conj::No,
-                    MatMut::from_column_major_slice_mut(&mut self.rhs_single, n, 1),
+                    &mut self.rhs_single,
                     self.par,
-                    stack,
+                    &mut self.buffer,
                 );
                 for (r, &s) in rhs.iter_mut().zip(&self.rhs_single) {
                     *r = f64::from(s);
@@ -269,6 +264,24 @@ impl SparseCholesky {
             None => panic!("solve_in_place before a successful factorize"),
         }
     }
+}
+
+/// `L Lᵀ x = b` in place (`rhs` holds `b`, then `x`) with the factor `factor`, in `T`'s
+/// arithmetic.
+fn triangular_solves<T: faer::traits::ComplexField>(
+    symbolic: &SymbolicCholesky<usize>,
+    factor: &[T],
+    rhs: &mut [T],
+    par: Par,
+    buffer: &mut MemBuffer,
+) {
+    let n = rhs.len();
+    faer::sparse::linalg::cholesky::LltRef::new(symbolic, factor).solve_in_place_with_conj(
+        Conj::No,
+        MatMut::from_column_major_slice_mut(rhs, n, 1),
+        par,
+        MemStack::new(buffer),
+    );
 }
 
 /// The numeric LLᵀ of the lower triangle `(col_ptr, row_idx, values)` into `factor`, in `T`'s

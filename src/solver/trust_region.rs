@@ -51,7 +51,7 @@ const SINGLE_MAX_CONDITION: f64 = 1e6;
 /// An upper bound on the condition number of the projected preconditioner `P` (lower triangle
 /// `values` on `pattern`), whose element Hessians are all PSD on top of the inertia `w`:
 /// `λ_max(P) ≤ maxᵢ Σⱼ |Pᵢⱼ|` (Gershgorin) and `λ_min(P) ≥ minᵢ wᵢ` (`P − diag(w)` is PSD).
-pub(crate) fn condition_bound(
+fn condition_bound(
     pattern: &super::assembly::HessianPattern,
     values: &[f64],
     inertia: &[f64],
