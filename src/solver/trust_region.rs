@@ -14,7 +14,9 @@
 //! The radius is driven by the ratio `ρ` of the actual decrease of `g` to the model's, kept
 //! across iterations and time steps: `ρ < ¼` shrinks it, `ρ > ¾` on the boundary doubles it,
 //! and a line search along `p` that had to backtrack (a barrier's step bound, or a poor model)
-//! shrinks it to the length it accepted. The inner tolerance follows Eisenstat and Walker's
+//! shrinks it to the length it accepted. Both decreases in `ρ` carry an allowance for the
+//! rounding of `g` (`10³ ε max(1, |g|)`), so that near a minimum, where they fall to it,
+//! `ρ → 1` and the region can grow. The inner tolerance follows Eisenstat and Walker's
 //! second choice, `η_k = 0.9 (‖g_k‖/‖g_{k−1}‖)²` safeguarded to `[η_min, ½]`, tightened to
 //! `0.1` once the step residual is within a decade of the tolerance, so that a step the
 //! convergence test accepts is an accurate Newton step.
@@ -38,6 +40,8 @@ pub(crate) const ETA_NEAR: f64 = 0.1;
 const FRESH_CAP: usize = 200;
 /// A time step's first radius is at least this multiple of `(gᵀP⁻¹g)^{1/2}`.
 const MIN_RADIUS: f64 = 2.0;
+/// Round-off allowance added to both decreases in `ρ`, in units of `ε max(1, |g|)`.
+const RHO_ALLOWANCE: f64 = 1e3;
 /// Largest relative shift of a shifted preconditioner before the projected one is used.
 const SHIFT_MAX: f64 = 1e2;
 
@@ -307,12 +311,14 @@ impl NewtonCache {
             return;
         }
         let predicted = -d.step.model_at(alpha);
-        // Decreases at round-off level say nothing about the model's quality.
-        if alpha >= 1.0 && predicted.abs().max(actual.abs()) <= 1e-10 * cost.abs() {
-            return;
-        }
-        let rho = if predicted > 0.0 {
-            actual / predicted
+        // ρ with a round-off allowance on both decreases (as Manopt's trust regions): near a
+        // minimum both fall to the rounding of `g` itself, where their ratio says nothing and
+        // `ρ → 1` lets the region grow again. Skipping such updates instead (a relative 1e-10
+        // threshold) left the benchmark cloth at N = 81 taking 45 boundary steps of a radius
+        // 4e-6 in one step, each decreasing `g` by 1e-12 of its 5 J.
+        let delta = RHO_ALLOWANCE * f64::EPSILON * cost.abs().max(1.0);
+        let rho = if predicted + delta > 0.0 {
+            (actual + delta) / (predicted + delta)
         } else {
             0.0
         };
@@ -333,5 +339,67 @@ impl NewtonCache {
         if next.is_finite() && next > 0.0 {
             self.tr.radius = Some(next);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// A cache whose region has radius `radius`, and a full step to its boundary whose model
+    /// predicts the decrease `predicted`.
+    fn boundary_step(radius: f64, predicted: f64) -> (NewtonCache, Direction) {
+        let mut cache = NewtonCache::new();
+        cache.tr.radius = Some(radius);
+        // m(p) = gᵀp + ½pᵀHp = −predicted with pᵀHp = predicted.
+        let step = krylov::Step {
+            p: vec![radius],
+            radius,
+            exit: Exit::Boundary,
+            iterations: 1,
+            norm: radius,
+            slope: -1.5 * predicted,
+            curvature: predicted,
+            relative_residual: 0.5,
+        };
+        let p = DVector::from_column_slice(&step.p);
+        (cache, Direction { p, step })
+    }
+
+    #[test]
+    fn a_boundary_step_that_the_model_predicted_doubles_the_radius() {
+        let (mut cache, d) = boundary_step(1e-3, 1e-4);
+        cache.update_radius(&d, 1.0, 0.9e-4, 5.0);
+        assert_relative_eq!(cache.tr.radius.unwrap(), 2e-3, max_relative = 1e-15);
+    }
+
+    #[test]
+    fn a_poorly_predicted_step_shrinks_the_radius() {
+        let (mut cache, d) = boundary_step(1e-3, 1e-4);
+        cache.update_radius(&d, 1.0, 1e-5, 5.0);
+        assert_relative_eq!(cache.tr.radius.unwrap(), 0.25e-3, max_relative = 1e-15);
+    }
+
+    /// Near a minimum the decreases fall to the rounding of `g`: a boundary step whose model
+    /// and actual decrease are both 1e-12 of `|g| = 5` must still let the region grow, or the
+    /// iteration crawls along a tiny radius (the benchmark cloth at N = 81 took 45 such steps
+    /// of radius 4e-6 in one time step). Red with the old rule, which skipped the update when
+    /// both decreases were below 1e-10 |g|, although the actual one is 80 % of the model's.
+    #[test]
+    fn decreases_at_the_rounding_of_g_let_the_region_grow() {
+        let (mut cache, d) = boundary_step(4e-6, 5e-12);
+        cache.update_radius(&d, 1.0, 4e-12, 5.0);
+        assert_relative_eq!(cache.tr.radius.unwrap(), 8e-6, max_relative = 1e-15);
+    }
+
+    /// The allowance scales with `|g|`: the same decreases on a potential of 1e-3 J are far
+    /// above its rounding, and a model that promised ten times the actual decrease shrinks the
+    /// region.
+    #[test]
+    fn the_round_off_allowance_scales_with_g() {
+        let (mut cache, d) = boundary_step(4e-6, 5e-12);
+        cache.update_radius(&d, 1.0, 5e-13, 1e-3);
+        assert_relative_eq!(cache.tr.radius.unwrap(), 1e-6, max_relative = 1e-12);
     }
 }
