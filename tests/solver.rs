@@ -639,6 +639,7 @@ fn a_single_precision_preconditioner_gives_the_same_steps() {
     let tr = |p: optistep::solver::Precision| {
         move |s: &mut SolverSettings| {
             s.hessian = HessianStrategy::TrustRegion;
+            s.preconditioner = optistep::solver::Preconditioner::Projected;
             s.preconditioner_precision = p;
         }
     };
@@ -697,6 +698,73 @@ fn a_single_precision_preconditioner_gives_the_same_steps() {
     );
 }
 
+/// `preconditioner = "exact"`: each refactorisation of the trust region's preconditioner tries
+/// the exact Hessian first; where it factorises, `P = H`, CG converges in one iteration and
+/// the step is Newton's. On a zigzag chain whose springs are all compressed (rest lengths 1.3×
+/// their lengths, so every spring's element Hessian has the negative transverse eigenvalue
+/// `k (1 − L/l)` and the projected Hessian is not `H`) but whose inertia `M/h² = 1e4 N/m`
+/// outweighs their `0.3 k = 900 N/m` (so `H` is positive definite), one iteration of the trust region
+/// with the exact preconditioner takes one CG iteration and lands where one iteration of exact
+/// Newton does, to round-off; with the projected preconditioner CG stops at its forcing term,
+/// short of Newton's step.
+#[test]
+fn the_exact_preconditioner_makes_the_trust_region_step_newtons() {
+    use optistep::solver::{Preconditioner, UnconvergedPolicy};
+    let mut sys = optistep::System::new();
+    let n = 8;
+    for i in 0..n {
+        let t = i as f64;
+        let x = [0.1 * t, 0.04 * (i % 2) as f64, 0.01 * t * t];
+        let v = [0.1 * (0.7 * t).sin(), -0.2, 0.1 * (1.3 * t).cos()];
+        sys.add_node(x, v, 1.0, i == 0).unwrap();
+    }
+    let length = |a: usize, b: usize| {
+        let (p, q) = (
+            &sys.positions[3 * a..3 * a + 3],
+            &sys.positions[3 * b..3 * b + 3],
+        );
+        (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt()
+    };
+    let springs: Vec<_> = (0..n - 1)
+        .map(|i| (i, i + 1))
+        .chain((0..n - 2).map(|i| (i, i + 2)))
+        .map(|(a, b)| optistep::energy::Spring::new(a, b, 3000.0, 1.3 * length(a, b)))
+        .collect();
+    let one_iteration = |hessian, preconditioner| {
+        let settings = SolverSettings {
+            hessian,
+            preconditioner,
+            max_iterations: 1,
+            on_unconverged: UnconvergedPolicy::Accept,
+            ..Default::default()
+        };
+        let mut sim = common::simulation(
+            &sys,
+            &springs,
+            Some([0.0, -9.81, 0.0]),
+            Method::BackwardEuler,
+            0.01,
+            settings,
+        );
+        let stats = sim.step().unwrap();
+        assert_eq!(stats.newton_iterations, 1);
+        (stats, sim.system().positions.clone())
+    };
+    let (exact, x_exact) = one_iteration(HessianStrategy::TrustRegion, Preconditioner::Exact);
+    let (_, x_projected) = one_iteration(HessianStrategy::TrustRegion, Preconditioner::Projected);
+    let (_, x_newton) = one_iteration(HessianStrategy::Exact, Preconditioner::Projected);
+    assert_eq!(exact.inner_iterations, 1);
+    let step = common::max_diff(&x_newton, &sys.positions);
+    let (d_exact, d_projected) = (
+        common::max_diff(&x_exact, &x_newton),
+        common::max_diff(&x_projected, &x_newton),
+    );
+    eprintln!("step {step:e}: exact {d_exact:e} projected {d_projected:e} from Newton's");
+    // Round-off of a solve on positions ~1 m.
+    assert!(d_exact < 1e-12, "{d_exact:e}");
+    assert!(d_projected > 1e-3 * step, "{d_projected:e} of {step:e}");
+}
+
 /// `trust_region_after`: a trust-region direction along which the line search finds no
 /// decrease (near convergence, where a loosely solved step's decrease is below round-off)
 /// hands the rest of the step back to exact Newton instead of failing it. Cloth-sphere at 48²
@@ -708,6 +776,7 @@ fn the_hybrid_hands_a_stalled_step_back_to_newton() {
     let mut scene = Scene::parse(builtin("cloth-sphere").unwrap()).unwrap();
     scene.set_resolution(48).unwrap();
     scene.solver.trust_region_after = Some(4);
+    scene.solver.preconditioner = optistep::solver::Preconditioner::Projected;
     scene.solver.preconditioner_precision = optistep::solver::Precision::Single;
     scene.solver.max_iterations = 100;
     let mut sim = scene.simulation().unwrap();

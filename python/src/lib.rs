@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 10] = [
+const KEYWORDS: [(&str, &str, Kind); 11] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -34,6 +34,7 @@ const KEYWORDS: [(&str, &str, Kind); 10] = [
         "solver.trust_region_after",
         Kind::Integer,
     ),
+    ("preconditioner", "solver.preconditioner", Kind::Text),
     (
         "preconditioner_precision",
         "solver.preconditioner_precision",
@@ -106,6 +107,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                     match name {
                         "method" => integrator.method = Some(v),
                         "line_search" => solver.line_search = Some(v),
+                        "preconditioner" => solver.preconditioner = Some(v),
                         "preconditioner_precision" => solver.preconditioner_precision = Some(v),
                         _ => solver.hessian = Some(v),
                     }
@@ -517,8 +519,8 @@ impl PyScene {
     /// A built-in scene by name (see `optistep.scenes()`) or a TOML scene file by path; files a
     /// scene names (meshes) are relative to its folder. Keyword arguments override its settings
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
-    /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner_precision`,
-    /// `resolution`.
+    /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner`,
+    /// `preconditioner_precision`, `resolution`.
     #[staticmethod]
     #[pyo3(signature = (spec, **overrides))]
     fn load(spec: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -808,6 +810,11 @@ impl PyScene {
     #[getter]
     fn trust_region_after(&self) -> usize {
         self.scene.solver.handover_after()
+    }
+    /// The trust region's preconditioner: `projected`, `shifted` or `exact`.
+    #[getter]
+    fn preconditioner(&self) -> &'static str {
+        self.scene.solver.preconditioner.name()
     }
     #[getter]
     fn preconditioner_precision(&self) -> &'static str {

@@ -64,6 +64,8 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", trust_region_after=-1)
     with pytest.raises(ValueError, match=r"^trust_region_after: hands `adaptive` over"):
         optistep.Scene.load("cloth", hessian="projected", trust_region_after=3)
+    with pytest.raises(ValueError, match=r"^preconditioner: unknown preconditioner `ilu`"):
+        optistep.Scene.load("cloth", preconditioner="ilu")
     with pytest.raises(ValueError, match=r"^preconditioner_precision: unknown precision `half`"):
         optistep.Scene.load("cloth", preconditioner_precision="half")
     with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
@@ -552,6 +554,8 @@ def test_the_hand_over_keywords_take_effect():
     )
     assert off.trust_region_after == 0 and off.preconditioner_precision == "double"
     assert optistep.Scene.load("cloth", hessian="projected").trust_region_after == 0
+    assert default.preconditioner == "projected"
+    assert optistep.Scene.load("cloth", preconditioner="exact").preconditioner == "exact"
     # Without the hand-over no step runs an inner (CG) iteration; with it, the long steps do.
     sim_off, sim_on = off.simulation(), default.simulation()
     off_inner = [sim_off.step()["inner_iterations"] for _ in range(15)]

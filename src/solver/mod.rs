@@ -157,17 +157,28 @@ pub enum Preconditioner {
     /// starting a tenth below the last that worked) that factorises: closer to the Hessian,
     /// at the price of failed factorisations where it is indefinite.
     Shifted,
+    /// The exact Hessian when it factorises unshifted — then `P = H`, CG converges in one
+    /// iteration and the step is Newton's — the projected one (in
+    /// [`SolverSettings::preconditioner_precision`]) when it does not: one attempt, in f64,
+    /// per refactorisation. An attempt on an indefinite matrix stops at its first
+    /// non-positive pivot, so it costs part of a factorisation; it is counted as one.
+    Exact,
 }
 
 impl Preconditioner {
     /// Every preconditioner.
-    pub const ALL: [Preconditioner; 2] = [Preconditioner::Projected, Preconditioner::Shifted];
+    pub const ALL: [Preconditioner; 3] = [
+        Preconditioner::Projected,
+        Preconditioner::Shifted,
+        Preconditioner::Exact,
+    ];
 
-    /// The scene-file name: `projected` or `shifted`.
+    /// The scene-file name: `projected`, `shifted` or `exact`.
     pub fn name(self) -> &'static str {
         match self {
             Preconditioner::Projected => "projected",
             Preconditioner::Shifted => "shifted",
+            Preconditioner::Exact => "exact",
         }
     }
 

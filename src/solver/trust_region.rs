@@ -5,7 +5,11 @@
 //! and the model `gᵀp + ½pᵀHp` minimised in `‖p‖_P ≤ Δ` ([`super::krylov::steihaug`]). The
 //! preconditioner `P` is the Hessian with every element projected to PSD, `M/(c h²) + Σ ⌈∇²E_e⌉`,
 //! which is positive definite by construction: its factorisation never fails, so no
-//! factorisation is spent finding a shift. `P` is refactorised only when CG with the current
+//! factorisation is spent finding a shift. With `preconditioner = "exact"` each
+//! refactorisation first tries `P = H` itself, unshifted: where `H` is positive definite (the
+//! end of most steps) CG then converges in one iteration and the step is Newton's, and where
+//! it is not the attempt stops at its first negative pivot and `P` is the projected Hessian.
+//! `P` is refactorised only when CG with the current
 //! factor — from an earlier iterate or an earlier time step — needs more than the refactor
 //! budget of iterations; then the solve restarts with the fresh factor. Where `H` is
 //! indefinite (compressed springs, buckled cloth) CG leaves along the first direction of
@@ -158,6 +162,16 @@ impl NewtonCache {
                     return true;
                 }
                 mu = if mu == 0.0 { 1e-8 } else { mu * 10.0 };
+            }
+        }
+        if settings.preconditioner == Preconditioner::Exact {
+            let t = Instant::now();
+            stats.numeric_factorizations += 1;
+            let ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
+            stats.timings.factorization += t.elapsed();
+            if ok {
+                self.tr.factored = true;
+                return true;
             }
         }
         let t = Instant::now();

@@ -102,7 +102,7 @@ pub struct Overrides {
     /// adaptive: trust-region directions after this many iterations in a step (0: never)
     #[arg(long = "trust-region-after", allow_negative_numbers = true)]
     pub trust_region_after: Option<i64>,
-    /// trust-region: the factorised preconditioner (projected, shifted)
+    /// trust-region: the factorised preconditioner (projected, shifted, exact)
     #[arg(long)]
     pub preconditioner: Option<String>,
     /// trust-region: the preconditioner factorisation's arithmetic (double, single)
