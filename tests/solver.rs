@@ -765,6 +765,57 @@ fn the_exact_preconditioner_makes_the_trust_region_step_newtons() {
     assert!(d_projected > 1e-3 * step, "{d_projected:e} of {step:e}");
 }
 
+/// `trust_region_after = K`: a trust region that stalls — 4K iterations that do not halve the
+/// smallest `‖∇g‖∞` since the hand-over — hands the step back to adaptive. On the 1e8 N/m chain
+/// at h = 0.05 s (k h²/m = 2.5e7) the trust region's inexact steps crawl with `|∇g| ≈ 1e2`;
+/// without the rule its longest step took 93 iterations (the exact preconditioner's reached
+/// the cap), against 57 for adaptive alone. With it (measured: 68 and 67) the hybrid's longest
+/// step stays within adaptive's plus the K iterations before the hand-over and the 4K of the
+/// stall window.
+#[test]
+fn a_stalled_trust_region_hands_the_step_back() {
+    let k = 4;
+    let longest = |after: usize, preconditioner| {
+        let (mut sys, springs) = common::chain(6, 1e8, 0.2, 0.05, 0.1);
+        for x in &mut sys.positions[3..] {
+            *x *= 1.01;
+        }
+        sys.velocities[10] = 3.0;
+        let settings = SolverSettings {
+            trust_region_after: Some(after),
+            preconditioner,
+            record_history: true,
+            ..Default::default()
+        };
+        let mut sim = common::simulation(
+            &sys,
+            &springs,
+            Some([0.0, -9.81, 0.0]),
+            Method::BackwardEuler,
+            0.05,
+            settings,
+        );
+        (0..40)
+            .map(|_| {
+                let s = sim.step().unwrap_or_else(|e| panic!("{e}"));
+                assert_converged_descending(&s);
+                s.newton_iterations
+            })
+            .max()
+            .unwrap()
+    };
+    use optistep::solver::Preconditioner::{Exact, Projected};
+    let adaptive = longest(0, Projected);
+    for p in [Projected, Exact] {
+        let hybrid = longest(k, p);
+        eprintln!("longest step: hybrid ({p:?}) {hybrid}, adaptive {adaptive}");
+        assert!(
+            hybrid <= adaptive + k + 4 * k,
+            "{p:?}: longest step {hybrid} against adaptive's {adaptive}"
+        );
+    }
+}
+
 /// `trust_region_after`: a trust-region direction along which the line search finds no
 /// decrease (near convergence, where a loosely solved step's decrease is below round-off)
 /// hands the rest of the step back to exact Newton instead of failing it. Cloth-sphere at 48²

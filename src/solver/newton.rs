@@ -414,6 +414,14 @@ impl NewtonCache {
     }
 }
 
+/// A step handed over to the trust region after K iterations goes back to adaptive after
+/// `STALL_FACTOR · K` trust-region iterations that did not halve the smallest `‖∇g‖∞` since the
+/// hand-over. Measured 2026-12-17 (K = 4): 4 takes the 1e8 N/m chain's longest step from 93 to
+/// 68 iterations (adaptive alone: 57), leaves the benchmark cloth at N = 64 as it was (10.3
+/// its, 12.0 fact/step; N = 81 12.95 / 14.6 against 12.8 / 14.4) and `cloth-sphere` at 48²
+/// near it (26.2 / 19.9 against 25.8 / 17.7); 2 handed back too soon there (27.0 / 29.8).
+const STALL_FACTOR: usize = 4;
+
 /// `progressive` tries the true Hessian again after a full step this close to converging (in
 /// units of the tolerance).
 const PROGRESSIVE_NEAR: f64 = 100.0;
@@ -441,6 +449,10 @@ pub struct Newton<'c> {
     reused: usize,
     /// `trust_region_after`: where this step stands in the hand-over
     handover: Handover,
+    /// the smallest `‖∇g‖∞` since the hand-over, and the iteration it was reached at
+    handover_best: (f64, usize),
+    /// trust-region iterations without halving `handover_best` after which it hands back
+    stall_window: usize,
 }
 
 /// Where a step of `adaptive` with `trust_region_after` stands.
@@ -451,7 +463,8 @@ enum Handover {
     /// taking trust-region directions
     TrustRegion,
     /// handed back to adaptive after a trust-region direction along which the line search
-    /// found no decrease; adaptive for the rest of the step
+    /// found no decrease, or after the trust region stalled ([`STALL_FACTOR`]); adaptive for
+    /// the rest of the step
     Back,
 }
 
@@ -477,6 +490,8 @@ impl<'c> Newton<'c> {
             full_step: false,
             reused: 0,
             handover: Handover::Adaptive,
+            handover_best: (f64::INFINITY, 0),
+            stall_window: usize::MAX,
             outcome: None,
             start: Instant::now(),
             previous_step: None,
@@ -667,6 +682,19 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             None => {
                 self.reused = 0;
                 let after = self.settings.handover_after();
+                if self.handover == Handover::TrustRegion {
+                    // A stalled trust region goes back to adaptive: 4K iterations that did not
+                    // halve the smallest |∇g| since the hand-over. On stiff springs (1e8 N/m,
+                    // h = 0.05 s) its inexact steps crawl — |∇g| ≈ 1e2 for 90 iterations —
+                    // where adaptive's exact, shifted ones converge (longest step 93 → 68).
+                    let (best, at) = self.handover_best;
+                    if gnorm < 0.5 * best {
+                        self.handover_best = (gnorm, self.stats.newton_iterations);
+                    } else if self.stats.newton_iterations >= at + self.stall_window {
+                        self.handover = Handover::Back;
+                        self.settings.hessian = HessianStrategy::Adaptive;
+                    }
+                }
                 if self.handover == Handover::Adaptive
                     && after > 0
                     && self.stats.newton_iterations >= after
@@ -678,6 +706,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     // history, the radius its last step left, no preconditioner factored:
                     // the factor holds a shifted Hessian).
                     self.settings.hessian = HessianStrategy::TrustRegion;
+                    self.handover_best = (gnorm, self.stats.newton_iterations);
+                    // (`handover_after` reads 0 from here on: the strategy is the trust region's.)
+                    self.stall_window = STALL_FACTOR * after;
                 }
                 match self.fresh_direction(ip, y.as_slice(), &grad) {
                     Ok(fresh) => fresh,
