@@ -127,14 +127,20 @@ fn explicit_rules_never_assemble_a_hessian() {
     }
 }
 
-#[test]
-fn very_stiff_springs_with_a_large_step_dissipate_under_backward_euler() {
-    // k = 1e8 N/m, h = 0.05 s: k h²/m = 2.5e7. Start stretched and kicked sideways.
+/// A chain of 1e8 N/m springs for steps of h = 0.05 s (k h²/m = 2.5e7), stretched and kicked
+/// sideways.
+fn stiff_chain() -> (optistep::System, Vec<optistep::energy::Spring>) {
     let (mut sys, springs) = common::chain(6, 1e8, 0.2, 0.05, 0.1);
-    for k in 3..sys.positions.len() {
-        sys.positions[k] *= 1.01;
+    for x in &mut sys.positions[3..] {
+        *x *= 1.01;
     }
     sys.velocities[10] = 3.0;
+    (sys, springs)
+}
+
+#[test]
+fn very_stiff_springs_with_a_large_step_dissipate_under_backward_euler() {
+    let (sys, springs) = stiff_chain();
     let g = Some([0.0, -9.81, 0.0]);
     let mut sim = common::simulation(
         &sys,
@@ -776,11 +782,7 @@ fn the_exact_preconditioner_makes_the_trust_region_step_newtons() {
 fn a_stalled_trust_region_hands_the_step_back() {
     let k = 4;
     let longest = |after: usize, preconditioner| {
-        let (mut sys, springs) = common::chain(6, 1e8, 0.2, 0.05, 0.1);
-        for x in &mut sys.positions[3..] {
-            *x *= 1.01;
-        }
-        sys.velocities[10] = 3.0;
+        let (sys, springs) = stiff_chain();
         let settings = SolverSettings {
             trust_region_after: Some(after),
             preconditioner,
