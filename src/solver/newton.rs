@@ -449,10 +449,11 @@ pub struct Newton<'c> {
     reused: usize,
     /// `trust_region_after`: where this step stands in the hand-over
     handover: Handover,
+    /// `K`, the iterations after which this step hands over to the trust region (0: never),
+    /// read once: the settings copy's strategy changes at the hand-over
+    handover_after: usize,
     /// the smallest `‖∇g‖∞` since the hand-over, and the iteration it was reached at
     handover_best: (f64, usize),
-    /// trust-region iterations without halving `handover_best` after which it hands back
-    stall_window: usize,
 }
 
 /// Where a step of `adaptive` with `trust_region_after` stands.
@@ -490,12 +491,18 @@ impl<'c> Newton<'c> {
             full_step: false,
             reused: 0,
             handover: Handover::Adaptive,
+            handover_after: settings.handover_after(),
             handover_best: (f64::INFINITY, 0),
-            stall_window: usize::MAX,
             outcome: None,
             start: Instant::now(),
             previous_step: None,
         }
+    }
+
+    /// The rest of this step takes adaptive directions again.
+    fn hand_back(&mut self) {
+        self.handover = Handover::Back;
+        self.settings.hessian = HessianStrategy::Adaptive;
     }
 
     /// `Some(Ok(criterion))` once converged, `Some(Err(why))` after a failure.
@@ -681,7 +688,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             }
             None => {
                 self.reused = 0;
-                let after = self.settings.handover_after();
+                let after = self.handover_after;
                 if self.handover == Handover::TrustRegion {
                     // A stalled trust region goes back to adaptive: 4K iterations that did not
                     // halve the smallest |∇g| since the hand-over. On stiff springs (1e8 N/m,
@@ -690,9 +697,8 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     let (best, at) = self.handover_best;
                     if gnorm < 0.5 * best {
                         self.handover_best = (gnorm, self.stats.newton_iterations);
-                    } else if self.stats.newton_iterations >= at + self.stall_window {
-                        self.handover = Handover::Back;
-                        self.settings.hessian = HessianStrategy::Adaptive;
+                    } else if self.stats.newton_iterations >= at + STALL_FACTOR * after {
+                        self.hand_back();
                     }
                 }
                 if self.handover == Handover::Adaptive
@@ -707,8 +713,6 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     // the factor holds a shifted Hessian).
                     self.settings.hessian = HessianStrategy::TrustRegion;
                     self.handover_best = (gnorm, self.stats.newton_iterations);
-                    // (`handover_after` reads 0 from here on: the strategy is the trust region's.)
-                    self.stall_window = STALL_FACTOR * after;
                 }
                 match self.fresh_direction(ip, y.as_slice(), &grad) {
                     Ok(fresh) => fresh,
@@ -829,8 +833,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 // solved step whose decrease is below round-off (cloth-sphere at N = 48, step 11:
                 // |∇g| 7e-5, slope −1e-10). Exact Newton, whose direction the convergence test
                 // can judge, finishes the step.
-                self.handover = Handover::Back;
-                self.settings.hessian = HessianStrategy::Adaptive;
+                self.hand_back();
                 self.gradient = Some(grad);
                 Ok((state.param(y).cost(cost), None))
             }
