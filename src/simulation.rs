@@ -171,6 +171,8 @@ impl Simulation {
             t: self.time,
             h,
         });
+        self.energy
+            .carry_forces(self.settings.tension == crate::solver::Tension::Mixed);
         let energy = &self.energy;
         let mut force = |x: &[f64], f: &mut [f64]| {
             f.fill(0.0);

@@ -838,3 +838,55 @@ fn the_hybrid_hands_a_stalled_step_back_to_newton() {
         assert_ne!(s.criterion, Criterion::None, "step {step}");
     }
 }
+
+/// `tension = "mixed"` on the 1e8 N/m chain (h = 0.05 s, released stretched, one node
+/// kicked): the tension carried across iterations and steps keeps the straight Newton steps
+/// from counting their spurious stretch `O(‖dx‖²/ℓ)` times k. Measured 2026-12-17: 136
+/// iterations over the 40 steps (longest 6) against the primal 659 (longest 68). Same steps:
+/// both converge every step with g descending and end within the tolerance's reach.
+#[test]
+fn the_mixed_tension_follows_stiff_springs_in_a_fraction_of_the_iterations() {
+    use optistep::solver::Tension;
+    let run = |tension| {
+        let (sys, springs) = stiff_chain();
+        let settings = SolverSettings {
+            tension,
+            record_history: true,
+            ..Default::default()
+        };
+        let mut sim = common::simulation(
+            &sys,
+            &springs,
+            Some([0.0, -9.81, 0.0]),
+            Method::BackwardEuler,
+            0.05,
+            settings,
+        );
+        let its: Vec<usize> = (0..40)
+            .map(|_| {
+                let s = sim.step().unwrap_or_else(|e| panic!("{tension:?}: {e}"));
+                assert_converged_descending(&s);
+                s.newton_iterations
+            })
+            .collect();
+        (its, sim.system().positions.clone())
+    };
+    let (primal, x_primal) = run(Tension::Primal);
+    let (mixed, x_mixed) = run(Tension::Mixed);
+    let total = |its: &[usize]| its.iter().sum::<usize>();
+    eprintln!("iterations: primal {primal:?}, mixed {mixed:?}");
+    assert!(
+        3 * total(&mixed) <= total(&primal),
+        "mixed {} against primal {} iterations",
+        total(&mixed),
+        total(&primal)
+    );
+    assert!(mixed.iter().all(|&n| n <= 10), "mixed: {mixed:?}");
+    let gap = x_primal
+        .iter()
+        .zip(&x_mixed)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    eprintln!("largest position difference after 40 steps: {gap:e} m");
+    assert!(gap < 1e-6, "{gap:e} m");
+}

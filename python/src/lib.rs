@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 11] = [
+const KEYWORDS: [(&str, &str, Kind); 12] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -40,6 +40,7 @@ const KEYWORDS: [(&str, &str, Kind); 11] = [
         "solver.preconditioner_precision",
         Kind::Text,
     ),
+    ("tension", "solver.tension", Kind::Text),
     ("resolution", "cloth.resolution", Kind::Integer),
 ];
 
@@ -109,6 +110,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                         "line_search" => solver.line_search = Some(v),
                         "preconditioner" => solver.preconditioner = Some(v),
                         "preconditioner_precision" => solver.preconditioner_precision = Some(v),
+                        "tension" => solver.tension = Some(v),
                         _ => solver.hessian = Some(v),
                     }
                 }
@@ -520,7 +522,7 @@ impl PyScene {
     /// scene names (meshes) are relative to its folder. Keyword arguments override its settings
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
     /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner`,
-    /// `preconditioner_precision`, `resolution`.
+    /// `preconditioner_precision`, `tension`, `resolution`.
     #[staticmethod]
     #[pyo3(signature = (spec, **overrides))]
     fn load(spec: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -819,6 +821,12 @@ impl PyScene {
     #[getter]
     fn preconditioner_precision(&self) -> &'static str {
         self.scene.solver.preconditioner_precision.name()
+    }
+    /// The springs' geometric stiffness: `primal` (the tension at the iterate) or `mixed` (the
+    /// tension carried across iterations).
+    #[getter]
+    fn tension(&self) -> &'static str {
+        self.scene.solver.tension.name()
     }
 
     /// A simulation of the scene at its initial state, with `energies` (objects with

@@ -68,6 +68,8 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", preconditioner="ilu")
     with pytest.raises(ValueError, match=r"^preconditioner_precision: unknown precision `half`"):
         optistep.Scene.load("cloth", preconditioner_precision="half")
+    with pytest.raises(ValueError, match=r"^tension: unknown tension `dual`"):
+        optistep.Scene.load("cloth", tension="dual")
     with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
         optistep.Scene.load("cloth", dtt=0.01)
     with pytest.raises(ValueError, match=r"neither a file nor a built-in scene"):
@@ -562,3 +564,17 @@ def test_the_hand_over_keywords_take_effect():
     on_inner = [sim_on.step()["inner_iterations"] for _ in range(15)]
     assert sum(off_inner) == 0
     assert sum(on_inner) > 0
+
+
+def test_the_mixed_tension_changes_the_path_not_the_solution():
+    primal = optistep.Scene.load("bench-cloth", resolution=16)
+    mixed = optistep.Scene.load("bench-cloth", resolution=16, tension="mixed")
+    assert primal.tension == "primal" and mixed.tension == "mixed"
+    a, b = primal.simulation(), mixed.simulation()
+    its_a = [a.step()["newton_iterations"] for _ in range(20)]
+    its_b = [b.step()["newton_iterations"] for _ in range(20)]
+    # Another Newton path: the iteration counts differ ...
+    assert its_a != its_b
+    # ... to the same steps: each converges to ‖Δx‖∞/h < 1e-5 m/s (a last Newton step below
+    # 1.7e-7 m, the error after it quadratically smaller); measured 1e-12 m after 20 steps.
+    assert np.abs(a.positions - b.positions).max() < 1e-8

@@ -20,6 +20,7 @@
 //! a new term against finite differences.
 
 mod bending;
+mod carried;
 mod contact;
 mod damping;
 
@@ -226,6 +227,18 @@ pub trait Energy: Send + Sync {
         false
     }
 
+    /// The mixed formulation (`[solver] tension = "mixed"`): whether the term's Hessian takes
+    /// its geometric part from element forces carried across Newton iterations (and from step
+    /// to step) instead of the forces at `x`; see [`Springs`] for the one term that has it.
+    /// The simulation calls this at the start of every step; `false` drops what was carried.
+    /// The energy and its gradient never depend on it. Default: no mixed form, nothing to do.
+    fn carry_forces(&self, _on: bool) {}
+
+    /// After each accepted Newton iterate `x + α dx` (full DOFs, `x` the previous iterate):
+    /// carried forces move to their values linearised along `dx`. Called only under the
+    /// mixed formulation. Default: nothing.
+    fn advance_forces(&self, _x: &[f64], _dx: &[f64], _alpha: f64) {}
+
     /// Why the term's last evaluation failed, if it did: a term that calls out to other code (a
     /// Python callback) cannot return an error from [`Energy::energy`], so it returns NaN and
     /// reports here; the step then stops with this message instead of taking NaN for a step
@@ -415,6 +428,18 @@ impl Energy for EnergySet {
 
     fn take_contact_time(&self) -> std::time::Duration {
         self.terms.iter().map(|t| t.take_contact_time()).sum()
+    }
+
+    fn carry_forces(&self, on: bool) {
+        for t in &self.terms {
+            t.carry_forces(on);
+        }
+    }
+
+    fn advance_forces(&self, x: &[f64], dx: &[f64], alpha: f64) {
+        for t in &self.terms {
+            t.advance_forces(x, dx, alpha);
+        }
     }
 
     fn failure(&self) -> Option<String> {

@@ -155,6 +155,8 @@ pub struct SolverKeys {
     pub preconditioner_precision: Option<String>,
     /// `ordering`
     pub ordering: Option<String>,
+    /// `tension`
+    pub tension: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -521,6 +523,9 @@ impl SolverKeys {
         }
         if let Some(o) = &self.ordering {
             s.ordering = crate::solver::ordering::Ordering::parse(o, "solver.ordering")?;
+        }
+        if let Some(t) = &self.tension {
+            s.tension = crate::solver::Tension::parse(t, "solver.tension")?;
         }
         if let Some(f) = &self.filter {
             s.filter = crate::solver::Filter::parse(f, "solver.filter")?;

@@ -193,6 +193,44 @@ impl Preconditioner {
     }
 }
 
+/// Which tension the springs' geometric stiffness uses (the formulation of the Newton system).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Tension {
+    /// `k (ℓ(x) − L)` at the iterate: Newton's method on `g` itself (default).
+    #[default]
+    Primal,
+    /// The mixed formulation: each spring's tension is an unknown of its own, eliminated from
+    /// the Newton system, so its geometric stiffness `σ/ℓ (I − u uᵀ)` uses the tension `σ`
+    /// carried from the last iterate — moved to its linearised value `k (ℓ − L + u·dx)` along
+    /// each accepted step — and, from the second step on, from the last step's converged
+    /// tension. `g`, its gradient, the line search and the converged step are the primal
+    /// ones; near the solution `σ → k (ℓ − L)` and the convergence is Newton's. Where a step
+    /// turns stiff springs, the primal tension counts the straight step's spurious stretch
+    /// `O(‖dx‖²/ℓ)` times `k`; the carried one does not.
+    Mixed,
+}
+
+impl Tension {
+    /// Both formulations.
+    pub const ALL: [Tension; 2] = [Tension::Primal, Tension::Mixed];
+
+    /// The scene-file name: `primal` or `mixed`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Tension::Primal => "primal",
+            Tension::Mixed => "mixed",
+        }
+    }
+
+    /// Parses a scene-file name, or an error naming `setting` and the choices.
+    pub fn parse(name: &str, setting: &str) -> Result<Self, ModelError> {
+        Self::ALL
+            .into_iter()
+            .find(|t| t.name() == name)
+            .ok_or_else(|| unknown_name(setting, "tension", name, &Self::ALL.map(Self::name)))
+    }
+}
+
 /// What to do with a step whose Newton iteration did not converge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum UnconvergedPolicy {
@@ -332,6 +370,8 @@ pub struct SolverSettings {
     pub trust_region_after: Option<usize>,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
     pub ordering: ordering::Ordering,
+    /// the tension in the springs' geometric stiffness (default primal)
+    pub tension: Tension,
 }
 
 impl Default for SolverSettings {
@@ -356,6 +396,7 @@ impl Default for SolverSettings {
             preconditioner: Preconditioner::Projected,
             preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,
+            tension: Tension::Primal,
         }
     }
 }

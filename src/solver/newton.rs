@@ -809,6 +809,11 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 {
                     self.cache.exact_failed = false;
                 }
+                if self.settings.tension == super::Tension::Mixed {
+                    let mut dx = vec![0.0; ip.dof_map().full_to_free.len()];
+                    ip.dof_map().scatter(d.as_slice(), &mut dx);
+                    ip.with_full(y.as_slice(), |x| ip.energy().advance_forces(x, &dx, alpha));
+                }
                 self.full_step = alpha >= 1.0;
                 self.previous_step = Some(&y_new - &y);
                 self.gradient = gradient;

@@ -111,6 +111,10 @@ pub struct Overrides {
     /// fill-reducing ordering (amd, nested-dissection)
     #[arg(long)]
     pub ordering: Option<String>,
+    /// the springs' geometric stiffness: the tension at the iterate (primal) or carried across
+    /// iterations (mixed)
+    #[arg(long)]
+    pub tension: Option<String>,
     /// cloth resolution (vertices per side), for [cloth] scenes
     #[arg(long)]
     pub resolution: Option<usize>,
@@ -189,6 +193,7 @@ impl Overrides {
                 "solver.preconditioner_precision",
             ),
             (o.ordering.is_some(), "--ordering", "solver.ordering"),
+            (o.tension.is_some(), "--tension", "solver.tension"),
         ]
         .into_iter()
         .filter(|(given, ..)| *given)
@@ -276,6 +281,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         preconditioner: o.preconditioner.clone(),
         preconditioner_precision: o.preconditioner_precision.clone(),
         ordering: o.ordering.clone(),
+        tension: o.tension.clone(),
     };
     scene.apply_overrides(&integrator, &solver, o.resolution, &names)
 }
