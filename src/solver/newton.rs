@@ -449,8 +449,7 @@ pub struct Newton<'c> {
     reused: usize,
     /// `trust_region_after`: where this step stands in the hand-over
     handover: Handover,
-    /// `K`, the iterations after which this step hands over to the trust region (0: never),
-    /// read once: the settings copy's strategy changes at the hand-over
+    /// `K`, the iterations after which this step hands over to the trust region (0: never)
     handover_after: usize,
     /// the smallest `‖∇g‖∞` since the hand-over, and the iteration it was reached at
     handover_best: (f64, usize),
@@ -502,7 +501,15 @@ impl<'c> Newton<'c> {
     /// The rest of this step takes adaptive directions again.
     fn hand_back(&mut self) {
         self.handover = Handover::Back;
-        self.settings.hessian = HessianStrategy::Adaptive;
+    }
+
+    /// The strategy of this iteration's direction: the configured one, or `trust-region` while
+    /// a step of `adaptive` is handed over to it (the hand-over's one record is `handover`).
+    fn strategy(&self) -> HessianStrategy {
+        match self.handover {
+            Handover::TrustRegion => HessianStrategy::TrustRegion,
+            Handover::Adaptive | Handover::Back => self.settings.hessian,
+        }
     }
 
     /// `Some(Ok(criterion))` once converged, `Some(Err(why))` after a failure.
@@ -524,6 +531,7 @@ impl<'c> Newton<'c> {
         y: &[f64],
         grad: &DVector<f64>,
     ) -> Result<(DVector<f64>, Option<super::trust_region::Direction>, bool), String> {
+        let strategy = self.strategy();
         let (cache, settings, stats) = (&mut *self.cache, &self.settings, &mut self.stats);
         let try_exact = !(settings.hessian == HessianStrategy::Progressive && cache.exact_failed);
         if try_exact {
@@ -532,7 +540,7 @@ impl<'c> Newton<'c> {
             cache.assemble_projected(ip, y, settings, stats)?;
         }
         let plain = |d| Ok((d, None, false));
-        match settings.hessian {
+        match strategy {
             HessianStrategy::Adaptive => {
                 match cache.regularised_direction(ip, grad, ADAPTIVE_MU_CAP, stats) {
                     Some(d) => plain(d),
@@ -666,7 +674,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         let progressive = self.settings.hessian == HessianStrategy::Progressive;
         // A chord step: the factor of the last full step, one solve, no assembly.
         let reusable = matches!(
-            self.settings.hessian,
+            self.strategy(),
             HessianStrategy::Adaptive
                 | HessianStrategy::Exact
                 | HessianStrategy::Projected
@@ -711,7 +719,6 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     // The region starts as the trust region's own steps do (no forcing
                     // history, the radius its last step left, no preconditioner factored:
                     // the factor holds a shifted Hessian).
-                    self.settings.hessian = HessianStrategy::TrustRegion;
                     self.handover_best = (gnorm, self.stats.newton_iterations);
                 }
                 match self.fresh_direction(ip, y.as_slice(), &grad) {
