@@ -129,27 +129,19 @@ fn explicit_rules_never_assemble_a_hessian() {
 
 /// A chain of 1e8 N/m springs for steps of h = 0.05 s (k h²/m = 2.5e7), stretched and kicked
 /// sideways.
-fn stiff_chain() -> (optistep::System, Vec<optistep::energy::Spring>) {
+fn stiff_chain(settings: SolverSettings) -> optistep::Simulation {
     let (mut sys, springs) = common::chain(6, 1e8, 0.2, 0.05, 0.1);
     for x in &mut sys.positions[3..] {
         *x *= 1.01;
     }
     sys.velocities[10] = 3.0;
-    (sys, springs)
+    let g = Some([0.0, -9.81, 0.0]);
+    common::simulation(&sys, &springs, g, Method::BackwardEuler, 0.05, settings)
 }
 
 #[test]
 fn very_stiff_springs_with_a_large_step_dissipate_under_backward_euler() {
-    let (sys, springs) = stiff_chain();
-    let g = Some([0.0, -9.81, 0.0]);
-    let mut sim = common::simulation(
-        &sys,
-        &springs,
-        g,
-        Method::BackwardEuler,
-        0.05,
-        Default::default(),
-    );
+    let mut sim = stiff_chain(Default::default());
     let e0 = sim.total_energy();
     for step in 1..=40 {
         let s = sim.step().unwrap();
@@ -782,21 +774,12 @@ fn the_exact_preconditioner_makes_the_trust_region_step_newtons() {
 fn a_stalled_trust_region_hands_the_step_back() {
     let k = 4;
     let longest = |after: usize, preconditioner| {
-        let (sys, springs) = stiff_chain();
-        let settings = SolverSettings {
+        let mut sim = stiff_chain(SolverSettings {
             trust_region_after: Some(after),
             preconditioner,
             record_history: true,
             ..Default::default()
-        };
-        let mut sim = common::simulation(
-            &sys,
-            &springs,
-            Some([0.0, -9.81, 0.0]),
-            Method::BackwardEuler,
-            0.05,
-            settings,
-        );
+        });
         (0..40)
             .map(|_| {
                 let s = sim.step().unwrap_or_else(|e| panic!("{e}"));
@@ -848,20 +831,11 @@ fn the_hybrid_hands_a_stalled_step_back_to_newton() {
 fn the_mixed_tension_follows_stiff_springs_in_a_fraction_of_the_iterations() {
     use optistep::solver::Tension;
     let run = |tension| {
-        let (sys, springs) = stiff_chain();
-        let settings = SolverSettings {
+        let mut sim = stiff_chain(SolverSettings {
             tension,
             record_history: true,
             ..Default::default()
-        };
-        let mut sim = common::simulation(
-            &sys,
-            &springs,
-            Some([0.0, -9.81, 0.0]),
-            Method::BackwardEuler,
-            0.05,
-            settings,
-        );
+        });
         let its: Vec<usize> = (0..40)
             .map(|_| {
                 let s = sim.step().unwrap_or_else(|e| panic!("{tension:?}: {e}"));
