@@ -223,9 +223,13 @@ fn every_strategy_descends_to_the_same_minimiser() {
         );
         let stats = sim.step().unwrap();
         assert_ne!(stats.criterion, Criterion::None, "{hessian:?}");
+        // No ascent beyond round-off: robust Armijo accepts a change below 1e-12 |g| where the
+        // gradient proves progress (the trust region's last step here: +3e-15 of 5 J).
         let energies: Vec<f64> = stats.history.iter().map(|r| r.energy).collect();
         assert!(
-            energies.windows(2).all(|w| w[1] <= w[0]),
+            energies
+                .windows(2)
+                .all(|w| w[1] - w[0] <= 1e-12 * w[0].abs()),
             "{hessian:?}: g rose: {energies:?}"
         );
         results.push((hessian, sim.system().positions.clone()));
@@ -863,4 +867,104 @@ fn the_mixed_tension_follows_stiff_springs_in_a_fraction_of_the_iterations() {
         .fold(0.0, f64::max);
     eprintln!("largest position difference after 40 steps: {gap:e} m");
     assert!(gap < 1e-6, "{gap:e} m");
+}
+
+/// Counts what the solver asks of a term under the mixed formulation, on a quartic well
+/// `E = Σ (xᵢ − 1)⁴` whose Newton iterations converge linearly far from it (ratio ⅔), so a
+/// step from rest takes more than eight.
+struct Probe {
+    advances: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    dropped: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl optistep::energy::Energy for Probe {
+    fn name(&self) -> &str {
+        "probe"
+    }
+    fn energy(&self, x: &[f64]) -> f64 {
+        x.iter().map(|v| (v - 1.0).powi(4)).sum()
+    }
+    fn add_gradient(&self, x: &[f64], grad: &mut [f64]) {
+        for (g, v) in grad.iter_mut().zip(x) {
+            *g += 4.0 * (v - 1.0).powi(3);
+        }
+    }
+    fn add_hessian(
+        &self,
+        x: &[f64],
+        _mode: optistep::energy::HessianMode,
+        out: &mut optistep::energy::HessianTriplets,
+    ) {
+        for (i, v) in x.iter().enumerate() {
+            out.push(i, i, 12.0 * (v - 1.0).powi(2));
+        }
+    }
+    fn carry_forces(&self, on: bool) {
+        if !on {
+            self.dropped
+                .store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+    fn advance_forces(&self, _x: &[f64], _dx: &[f64], _alpha: f64) {
+        self.advances
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// `tension = "mixed"`: the carried forces move along the first eight iterations' steps only;
+/// a step still unconverged then drops them (primal directions for the rest), and the next
+/// step carries again. The primal formulation never advances them.
+#[test]
+fn a_long_mixed_step_takes_primal_directions_after_eight_iterations() {
+    use optistep::solver::Tension;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    use std::sync::Arc;
+    for tension in Tension::ALL {
+        let mut sys = optistep::System::new();
+        sys.add_node([-20.0, 0.0, 0.0], [0.0; 3], 1e-3, false)
+            .unwrap();
+        let (advances, dropped) = (
+            Arc::new(AtomicUsize::new(0)),
+            Arc::new(AtomicBool::new(false)),
+        );
+        let mut energy = optistep::energy::EnergySet::new();
+        energy.push(Probe {
+            advances: advances.clone(),
+            dropped: dropped.clone(),
+        });
+        let settings = SolverSettings {
+            tension,
+            trust_region_after: Some(0),
+            ..Default::default()
+        };
+        let mut sim =
+            optistep::Simulation::new(sys, energy, Method::BackwardEuler, 0.1, settings).unwrap();
+        for step in 1..=2 {
+            advances.store(0, Ordering::Relaxed);
+            dropped.store(false, Ordering::Relaxed);
+            let s = sim.step().unwrap_or_else(|e| panic!("{e}"));
+            assert_ne!(s.criterion, Criterion::None);
+            let (advanced, was_dropped) = (
+                advances.load(Ordering::Relaxed),
+                dropped.load(Ordering::Relaxed),
+            );
+            eprintln!(
+                "{tension:?} step {step}: {} iterations, {advanced} advances, dropped {was_dropped}",
+                s.newton_iterations
+            );
+            match tension {
+                // Primal: the simulation switches carrying off at every step's start.
+                Tension::Primal => assert!(advanced == 0 && was_dropped),
+                Tension::Mixed if s.newton_iterations > 8 => {
+                    // Iterations 1–7 advance; the eighth's acceptance drops them.
+                    assert_eq!(advanced, 7, "step {step}");
+                    assert!(was_dropped, "step {step}");
+                }
+                Tension::Mixed => {
+                    assert_eq!(advanced, s.newton_iterations, "step {step}");
+                    assert!(!was_dropped, "step {step}");
+                }
+            }
+        }
+    }
 }

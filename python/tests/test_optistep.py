@@ -298,8 +298,9 @@ def chain_arrays(n=6):
 def test_a_python_spring_energy_reproduces_the_builtin_spring():
     x, m, fixed, ends = chain_arrays()
     k, rest = np.full(len(ends), 50.0), np.full(len(ends), 0.25)
+    # The Python term has no mixed form: the built-in springs take the same (primal) path.
     builtin = optistep.Scene.from_arrays(x, m, fixed=fixed, springs=ends, stiffness=k, rest_length=rest,
-                                         steps=80, tolerance=1e-8)
+                                         steps=80, tolerance=1e-8, tension="primal")
     bare = optistep.Scene.from_arrays(x, m, fixed=fixed, steps=80, tolerance=1e-8)
     a = builtin.simulation()
     b = bare.simulation(energies=[PySprings(ends, k, rest)])
@@ -566,9 +567,9 @@ def test_the_hand_over_keywords_take_effect():
     assert sum(on_inner) > 0
 
 
-def test_the_mixed_tension_changes_the_path_not_the_solution():
-    primal = optistep.Scene.load("bench-cloth", resolution=16)
-    mixed = optistep.Scene.load("bench-cloth", resolution=16, tension="mixed")
+def test_the_mixed_tension_default_changes_the_path_not_the_solution():
+    primal = optistep.Scene.load("bench-cloth", resolution=16, tension="primal")
+    mixed = optistep.Scene.load("bench-cloth", resolution=16)
     assert primal.tension == "primal" and mixed.tension == "mixed"
     a, b = primal.simulation(), mixed.simulation()
     its_a = [a.step()["newton_iterations"] for _ in range(20)]

@@ -196,8 +196,7 @@ impl Preconditioner {
 /// Which tension the springs' geometric stiffness uses (the formulation of the Newton system).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Tension {
-    /// `k (ℓ(x) − L)` at the iterate: Newton's method on `g` itself (default).
-    #[default]
+    /// `k (ℓ(x) − L)` at the iterate: Newton's method on `g` itself.
     Primal,
     /// The mixed formulation: each spring's tension is an unknown of its own, eliminated from
     /// the Newton system, so its geometric stiffness `σ/ℓ (I − u uᵀ)` uses the tension `σ`
@@ -206,7 +205,12 @@ pub enum Tension {
     /// tension. `g`, its gradient, the line search and the converged step are the primal
     /// ones; near the solution `σ → k (ℓ − L)` and the convergence is Newton's. Where a step
     /// turns stiff springs, the primal tension counts the straight step's spurious stretch
-    /// `O(‖dx‖²/ℓ)` times `k`; the carried one does not.
+    /// `O(‖dx‖²/ℓ)` times `k`; the carried one does not. A step unconverged after 8 iterations
+    /// (buckling, where bending a compressed spring out of line relieves it, as only the
+    /// primal tension knows) takes primal directions for the rest. The default: by issue 10's
+    /// rule the least total time on its scenes, every stability verdict kept (measured
+    /// 2026-12-17; see the README).
+    #[default]
     Mixed,
 }
 
@@ -370,7 +374,7 @@ pub struct SolverSettings {
     pub trust_region_after: Option<usize>,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
     pub ordering: ordering::Ordering,
-    /// the tension in the springs' geometric stiffness (default primal)
+    /// the tension in the springs' geometric stiffness (default mixed)
     pub tension: Tension,
 }
 
@@ -396,7 +400,7 @@ impl Default for SolverSettings {
             preconditioner: Preconditioner::Projected,
             preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,
-            tension: Tension::Primal,
+            tension: Tension::Mixed,
         }
     }
 }

@@ -426,6 +426,15 @@ const STALL_FACTOR: usize = 4;
 /// units of the tolerance).
 const PROGRESSIVE_NEAR: f64 = 100.0;
 
+/// `tension = "mixed"`: Newton iterations of a step that use the carried tension; a step still
+/// unconverged after them takes the primal tension's directions for the rest. Such a step is
+/// buckling, where a compressed spring bent out of line relieves its compression — which the
+/// primal tension of the bent spring knows and the linearised one does not. Measured
+/// 2026-12-17 on the benchmark cloth: carried throughout, step 30 at N = 81 reaches the cap of
+/// 100 (the primal tension from the same state: 47 iterations); dropped after 4 iterations
+/// it still does, after 8 it converges in 63, after 16 in 74.
+const MIXED_ITERATIONS: usize = 8;
+
 /// Newton–Raphson with a line search on the incremental potential: see the
 /// [module docs](crate::solver). Run it through argmin's `Executor`, or let
 /// [`crate::Simulation`] do so.
@@ -453,6 +462,8 @@ pub struct Newton<'c> {
     handover_after: usize,
     /// the smallest `‖∇g‖∞` since the hand-over, and the iteration it was reached at
     handover_best: (f64, usize),
+    /// `tension = "mixed"` and fewer than [`MIXED_ITERATIONS`] iterations so far
+    carrying: bool,
 }
 
 /// Where a step of `adaptive` with `trust_region_after` stands.
@@ -492,6 +503,7 @@ impl<'c> Newton<'c> {
             handover: Handover::Adaptive,
             handover_after: settings.handover_after(),
             handover_best: (f64::INFINITY, 0),
+            carrying: settings.tension == super::Tension::Mixed,
             outcome: None,
             start: Instant::now(),
             previous_step: None,
@@ -816,7 +828,11 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 {
                     self.cache.exact_failed = false;
                 }
-                if self.settings.tension == super::Tension::Mixed {
+                if self.carrying && self.stats.newton_iterations >= MIXED_ITERATIONS {
+                    self.carrying = false;
+                    ip.energy().carry_forces(false);
+                }
+                if self.carrying {
                     let mut dx = vec![0.0; ip.dof_map().full_to_free.len()];
                     ip.dof_map().scatter(d.as_slice(), &mut dx);
                     ip.with_full(y.as_slice(), |x| ip.energy().advance_forces(x, &dx, alpha));
