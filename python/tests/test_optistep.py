@@ -557,8 +557,8 @@ def test_the_hand_over_keywords_take_effect():
     )
     assert off.trust_region_after == 0 and off.preconditioner_precision == "double"
     assert optistep.Scene.load("cloth", hessian="projected").trust_region_after == 0
-    assert default.preconditioner == "projected"
-    assert optistep.Scene.load("cloth", preconditioner="exact").preconditioner == "exact"
+    assert default.preconditioner == "exact"
+    assert optistep.Scene.load("cloth", preconditioner="projected").preconditioner == "projected"
     # Without the hand-over no step runs an inner (CG) iteration; with it, the long steps do.
     sim_off, sim_on = off.simulation(), default.simulation()
     off_inner = [sim_off.step()["inner_iterations"] for _ in range(15)]

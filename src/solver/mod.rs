@@ -150,8 +150,7 @@ impl Filter {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Preconditioner {
     /// The Hessian with every element filtered to PSD (by [`SolverSettings::filter`]):
-    /// positive definite by construction, so it never fails to factorise (default).
-    #[default]
+    /// positive definite by construction, so it never fails to factorise.
     Projected,
     /// The exact Hessian plus the smallest shift `μ max(Hᵢᵢ/mᵢ) M` (μ from a ladder ×10,
     /// starting a tenth below the last that worked) that factorises: closer to the Hessian,
@@ -161,7 +160,10 @@ pub enum Preconditioner {
     /// iteration and the step is Newton's — the projected one (in
     /// [`SolverSettings::preconditioner_precision`]) when it does not: one attempt, in f64,
     /// per refactorisation. An attempt on an indefinite matrix stops at its first
-    /// non-positive pivot, so it costs part of a factorisation; it is counted as one.
+    /// non-positive pivot, so it costs part of a factorisation; it is counted as one. The
+    /// default since 2026-12-17: with the mixed tension, 3–6 % less total time than
+    /// `projected` on issue 10's scenes in two alternating rounds, every verdict kept.
+    #[default]
     Exact,
 }
 
@@ -359,7 +361,7 @@ pub struct SolverSettings {
     /// After a full Newton step, up to this many further iterations reuse its factor (chord
     /// steps: `d = −F⁻¹∇g`, one solve each instead of an assembly and a factorisation; 0: none)
     pub reuse_factor: usize,
-    /// `trust-region`: the matrix factorised as preconditioner (default projected)
+    /// `trust-region`: the matrix factorised as preconditioner (default exact)
     pub preconditioner: Preconditioner,
     /// `trust-region` (and `adaptive`'s hand-over to it): the arithmetic of the projected
     /// preconditioner's factorisation (default single). `single` halves the memory traffic of
@@ -397,7 +399,7 @@ impl Default for SolverSettings {
             warm_start: 0,
             reuse_factor: 0,
             trust_region_after: None,
-            preconditioner: Preconditioner::Projected,
+            preconditioner: Preconditioner::Exact,
             preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,
             tension: Tension::Mixed,
