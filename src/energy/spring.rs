@@ -134,13 +134,13 @@ impl Springs {
     #[inline]
     pub fn block(s: &Spring, d: &Vector3<f64>, mode: HessianMode) -> Matrix3<f64> {
         let l = d.norm();
-        Self::block_with(s, d, 1.0 - s.rest_length / l, mode)
+        Self::block_with(s, d, l, 1.0 - s.rest_length / l, mode)
     }
 
-    /// `K` with `c` in place of `1 − L/ℓ` across the spring: `σ/(kℓ)` for a carried tension.
+    /// `K` for `d` of length `l` with `c` in place of `1 − L/ℓ` across the spring: `σ/(kℓ)`
+    /// for a carried tension.
     #[inline]
-    fn block_with(s: &Spring, d: &Vector3<f64>, c: f64, mode: HessianMode) -> Matrix3<f64> {
-        let l = d.norm();
+    fn block_with(s: &Spring, d: &Vector3<f64>, l: f64, c: f64, mode: HessianMode) -> Matrix3<f64> {
         let k = s.stiffness;
         if l < DEGENERATE_LENGTH {
             return Matrix3::identity() * k;
@@ -246,7 +246,8 @@ impl Energy for Springs {
             let d = Self::delta(x, s);
             let k = match tensions {
                 Some(sigma) if s.stiffness > 0.0 => {
-                    Self::block_with(s, &d, sigma[i] / (s.stiffness * d.norm()), mode)
+                    let l = d.norm();
+                    Self::block_with(s, &d, l, sigma[i] / (s.stiffness * l), mode)
                 }
                 _ => Self::block(s, &d, mode),
             };

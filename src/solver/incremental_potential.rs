@@ -121,11 +121,22 @@ impl<'a> IncrementalPotential<'a> {
         }
     }
 
-    /// Largest fraction of the step `d` (free DOFs) from `y` that the energy terms allow.
-    pub fn max_step_fraction(&self, y: &[f64], d: &[f64]) -> f64 {
+    /// Calls `f` with the full positions `x(y)` and the full displacement of the step `d`
+    /// (free DOFs; zero on the fixed ones).
+    pub fn with_full_step<T>(
+        &self,
+        y: &[f64],
+        d: &[f64],
+        f: impl FnOnce(&[f64], &[f64]) -> T,
+    ) -> T {
         let mut dx = vec![0.0; self.full.borrow().len()];
         self.map.scatter(d, &mut dx);
-        self.with_full(y, |x| self.energy.max_step_fraction(x, &dx))
+        self.with_full(y, |x| f(x, &dx))
+    }
+
+    /// Largest fraction of the step `d` (free DOFs) from `y` that the energy terms allow.
+    pub fn max_step_fraction(&self, y: &[f64], d: &[f64]) -> f64 {
+        self.with_full_step(y, d, |x, dx| self.energy.max_step_fraction(x, dx))
     }
 
     /// The dense Hessian `M/(c h²) + ∇²E` on the free DOFs, for checks on small systems.

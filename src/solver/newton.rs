@@ -833,9 +833,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     ip.energy().carry_forces(false);
                 }
                 if self.carrying {
-                    let mut dx = vec![0.0; ip.dof_map().full_to_free.len()];
-                    ip.dof_map().scatter(d.as_slice(), &mut dx);
-                    ip.with_full(y.as_slice(), |x| ip.energy().advance_forces(x, &dx, alpha));
+                    ip.with_full_step(y.as_slice(), d.as_slice(), |x, dx| {
+                        ip.energy().advance_forces(x, dx, alpha)
+                    });
                 }
                 self.full_step = alpha >= 1.0;
                 self.previous_step = Some(&y_new - &y);
