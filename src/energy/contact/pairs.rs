@@ -14,7 +14,7 @@
 //! exact within a feature region.
 
 use super::distance::{
-    self, classify_edge_edge, classify_point_triangle, edge_cross_squared, PointTriangle,
+    self, classify_edge_edge, classify_point_triangle, edge_cross_squared, EdgeEdge, PointTriangle,
 };
 use super::jet::{Jet, Real, Vec3};
 
@@ -96,71 +96,171 @@ pub(crate) fn energy(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> f64 {
     }
 }
 
+/// A point of a distance formula: one of the pair's points, or the sphere's centre.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Arg {
+    Point(usize),
+    Centre,
+}
+
+/// The squared-distance formula of the features realising a pair's distance.
+#[derive(Clone, Copy, Debug)]
+enum Formula {
+    PointPoint([Arg; 2]),
+    PointLine([Arg; 3]),
+    PointPlane([Arg; 4]),
+    LineLine([Arg; 4]),
+}
+
+impl Formula {
+    fn args(&self) -> &[Arg] {
+        match self {
+            Formula::PointPoint(a) => a,
+            Formula::PointLine(a) => a,
+            Formula::PointPlane(a) | Formula::LineLine(a) => a,
+        }
+    }
+
+    /// The pair's points the formula moves, in order of first use, and how many.
+    fn live(&self) -> ([usize; 4], usize) {
+        let (mut live, mut n) = ([0; 4], 0);
+        for a in self.args() {
+            if let Arg::Point(k) = *a {
+                if !live[..n].contains(&k) {
+                    live[n] = k;
+                    n += 1;
+                }
+            }
+        }
+        (live, n)
+    }
+
+    /// The squared distance as a jet in the `N = 3 × live` coordinates of the live points.
+    fn squared<const N: usize>(&self, x: &[P; 4], centre: &P, live: &[usize]) -> Jet<N> {
+        let point = |a: Arg| -> Vec3<Jet<N>> {
+            match a {
+                Arg::Point(k) => {
+                    let slot = live.iter().position(|&l| l == k).unwrap_or(0);
+                    Vec3([0, 1, 2].map(|c| Jet::variable(x[k][c], 3 * slot + c)))
+                }
+                Arg::Centre => Vec3(centre.map(Jet::constant)),
+            }
+        };
+        match *self {
+            Formula::PointPoint([p, q]) => distance::point_point(&point(p), &point(q)),
+            Formula::PointLine([p, a, b]) => distance::point_line(&point(p), &point(a), &point(b)),
+            Formula::PointPlane([p, a, b, c]) => {
+                distance::point_plane(&point(p), &point(a), &point(b), &point(c))
+            }
+            Formula::LineLine([a0, a1, b0, b1]) => {
+                distance::line_line(&point(a0), &point(a1), &point(b0), &point(b1))
+            }
+        }
+    }
+}
+
+/// The formula of the features that realise the pair's distance at `x`.
+fn formula(kind: Kind, x: &[P; 4]) -> Formula {
+    use Arg::{Centre, Point};
+    match kind {
+        Kind::PointTriangle => match classify_point_triangle(&x[0], &x[1], &x[2], &x[3]) {
+            PointTriangle::Vertex(k) => Formula::PointPoint([Point(0), Point(k)]),
+            PointTriangle::Edge(i, j) => Formula::PointLine([Point(0), Point(i), Point(j)]),
+            PointTriangle::Face => Formula::PointPlane([Point(0), Point(1), Point(2), Point(3)]),
+        },
+        Kind::EdgeEdge { .. } => match classify_edge_edge(&x[0], &x[1], &x[2], &x[3]) {
+            EdgeEdge::Lines => Formula::LineLine([Point(0), Point(1), Point(2), Point(3)]),
+            EdgeEdge::PointEdge(p, i, j) => Formula::PointLine([Point(p), Point(i), Point(j)]),
+            EdgeEdge::Points(i, j) => Formula::PointPoint([Point(i), Point(j)]),
+        },
+        // The closest point of the segment to the centre: an endpoint or the interior.
+        Kind::EdgeSphere { center, .. } => match distance::segment_parameter(&center, &x[0], &x[1])
+        {
+            t if t <= 0.0 => Formula::PointPoint([Centre, Point(0)]),
+            t if t >= 1.0 => Formula::PointPoint([Centre, Point(1)]),
+            _ => Formula::PointLine([Centre, Point(0), Point(1)]),
+        },
+        Kind::FaceSphere { center, .. } => {
+            match classify_point_triangle(&center, &x[0], &x[1], &x[2]) {
+                PointTriangle::Vertex(k) => Formula::PointPoint([Centre, Point(k - 1)]),
+                PointTriangle::Edge(i, j) => {
+                    Formula::PointLine([Centre, Point(i - 1), Point(j - 1)])
+                }
+                PointTriangle::Face => Formula::PointPlane([Centre, Point(0), Point(1), Point(2)]),
+            }
+        }
+    }
+}
+
+/// The barrier `b(√d² − r)` of the squared distance `d2` in the coordinates of the points
+/// `live`, spread onto the pair's twelve; `None` where it vanishes or is not finite.
+fn barrier_jet<const N: usize>(
+    d2: Jet<N>,
+    live: &[usize],
+    radius: f64,
+    dhat: f64,
+    kappa: f64,
+) -> Option<Jet<12>> {
+    if d2.value() <= 0.0 {
+        return None;
+    }
+    let d = d2.root() - Jet::constant(radius);
+    let (b, db, ddb) = barrier(d.v, dhat, kappa);
+    if b == 0.0 || !b.is_finite() {
+        return None;
+    }
+    let e = d.map(b, db, ddb);
+    // Coordinate `i` of the jet is coordinate `at[i]` of the pair.
+    let at: [usize; N] = std::array::from_fn(|i| 3 * live[i / 3] + i % 3);
+    let mut out = Jet::<12>::constant(e.v);
+    for i in 0..N {
+        out.g[at[i]] = e.g[i];
+        for j in 0..N {
+            out.h[(at[i], at[j])] = e.h[(i, j)];
+        }
+    }
+    Some(out)
+}
+
 /// The pair's energy with its gradient and Hessian in the twelve coordinates of `x` (the
 /// entries of unused vertices zero), or `None` beyond `d̂`.
+///
+/// Differentiated in the coordinates of the points the distance's features move only — a
+/// vertex against a sphere in 3, a point against a face in 12 — and spread onto the twelve:
+/// a jet's products cost the square of its dimension.
 pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Option<Jet<12>> {
     // Most candidates are out of range: the plain distance decides before any jet is formed.
     let d = distance(kind, x);
     if d.is_nan() || d >= dhat {
         return None;
     }
-    let d2: Jet<12> = match kind {
-        Kind::PointTriangle => {
-            let k = classify_point_triangle(&x[0], &x[1], &x[2], &x[3]);
-            distance::point_triangle(&jets(x), k)
+    let (centre, radius) = match kind {
+        Kind::EdgeSphere { center, radius } | Kind::FaceSphere { center, radius } => {
+            (center, radius)
         }
-        Kind::EdgeEdge { .. } => {
-            let k = classify_edge_edge(&x[0], &x[1], &x[2], &x[3]);
-            distance::edge_edge(&jets(x), k)
-        }
-        Kind::EdgeSphere { center, .. } => {
-            let c = constant(center);
-            let v = jets(x);
-            // The closest point of the segment to the centre: an endpoint or the interior.
-            match distance::segment_parameter(&center, &x[0], &x[1]) {
-                t if t <= 0.0 => distance::point_point(&c, &v[0]),
-                t if t >= 1.0 => distance::point_point(&c, &v[1]),
-                _ => distance::point_line(&c, &v[0], &v[1]),
-            }
-        }
-        Kind::FaceSphere { center, .. } => {
-            let c = constant(center);
-            let v = jets(x);
-            match classify_point_triangle(&center, &x[0], &x[1], &x[2]) {
-                PointTriangle::Vertex(k) => distance::point_point(&c, &v[k - 1]),
-                PointTriangle::Edge(i, j) => distance::point_line(&c, &v[i - 1], &v[j - 1]),
-                PointTriangle::Face => distance::point_plane(&c, &v[0], &v[1], &v[2]),
-            }
-        }
+        _ => ([0.0; 3], 0.0),
     };
-    let radius = match kind {
-        Kind::EdgeSphere { radius, .. } | Kind::FaceSphere { radius, .. } => radius,
-        _ => 0.0,
-    };
-    let root = d2.value().sqrt();
-    let d = d2.root() - Jet::constant(radius);
-    let (b, db, ddb) = barrier(d.v, dhat, kappa);
-    if b == 0.0 || !b.is_finite() || root == 0.0 {
-        return None;
-    }
-    let e = d.map(b, db, ddb);
-    Some(match kind {
+    let f = formula(kind, x);
+    let (live, n) = f.live();
+    let live = &live[..n];
+    let e = match n {
+        1 => barrier_jet(f.squared::<3>(x, &centre, live), live, radius, dhat, kappa),
+        2 => barrier_jet(f.squared::<6>(x, &centre, live), live, radius, dhat, kappa),
+        3 => barrier_jet(f.squared::<9>(x, &centre, live), live, radius, dhat, kappa),
+        _ => barrier_jet(f.squared::<12>(x, &centre, live), live, radius, dhat, kappa),
+    }?;
+    match kind {
         Kind::EdgeEdge { eps } => {
-            let c = edge_cross_squared(&jets(x));
+            // The mollifier is 1 unless the edges are nearly parallel; then it moves all four.
+            if edge_cross_squared(&x.map(Vec3)) >= eps {
+                return Some(e);
+            }
+            let c = edge_cross_squared(&[0, 1, 2, 3].map(|k| Vec3::point(x, k)));
             let (m, dm, ddm) = mollifier(c.v, eps);
-            e * c.map(m, dm, ddm)
+            Some(e * c.map(m, dm, ddm))
         }
-        _ => e,
-    })
-}
-
-/// The four points as jets in twelve variables.
-fn jets(x: &[P; 4]) -> [Vec3<Jet<12>>; 4] {
-    [0, 1, 2, 3].map(|k| Vec3::point(x, k))
-}
-
-fn constant(p: P) -> Vec3<Jet<12>> {
-    Vec3(p.map(Jet::constant))
+        _ => Some(e),
+    }
 }
 
 #[cfg(test)]
@@ -280,6 +380,109 @@ mod tests {
             [0.0; 3],
         ];
         check(kind, &x, dhat, 1e-5);
+    }
+
+    /// Each pair differentiated in its features' coordinates only, spread onto the twelve,
+    /// against the same formula differentiated in all twelve: equal to round-off in every
+    /// feature region of every kind (point–triangle: face, edge, vertex; edge–edge: lines,
+    /// endpoint–edge, endpoints; segment and triangle against a sphere: interior, edge,
+    /// vertex). Red if a coordinate lands in the wrong slot or a live point is missed.
+    #[test]
+    fn features_differentiated_alone_agree_with_all_twelve_coordinates() {
+        let mut rng = StdRng::seed_from_u64(11);
+        let (dhat, kappa) = (0.1, 1.0);
+        let mut regions = std::collections::HashSet::new();
+        let all = [0, 1, 2, 3];
+        for _ in 0..400 {
+            let tri = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+                .map(|p| near(&mut rng, p, 0.05));
+            let z = rng.random_range(0.01..0.08);
+            let p = [rng.random_range(-0.1..1.1), rng.random_range(-0.1..1.1), z];
+            let centre = [p[0], p[1], -1.0];
+            let cases = [
+                (Kind::PointTriangle, [p, tri[0], tri[1], tri[2]]),
+                (
+                    Kind::EdgeEdge { eps: 1e-6 },
+                    [
+                        near(&mut rng, [-0.2, 0.5, 0.0], 0.3),
+                        near(&mut rng, [0.8, 0.5, 0.0], 0.3),
+                        near(&mut rng, [0.3, 0.0, z], 0.3),
+                        near(&mut rng, [0.3, 1.0, z], 0.3),
+                    ],
+                ),
+                // endpoints nearest each other: edges pointing away from a common corner
+                (
+                    Kind::EdgeEdge { eps: 1e-6 },
+                    [
+                        near(&mut rng, [0.0; 3], 0.05),
+                        near(&mut rng, [1.0, 0.0, 0.0], 0.01),
+                        near(&mut rng, [1.03, 0.02, 0.01], 0.01),
+                        near(&mut rng, [1.6, 0.8, 0.5], 0.05),
+                    ],
+                ),
+                (
+                    Kind::EdgeSphere {
+                        center: centre,
+                        radius: 1.0 - z,
+                    },
+                    [tri[0], tri[1], [0.0; 3], [0.0; 3]],
+                ),
+                (
+                    Kind::FaceSphere {
+                        center: centre,
+                        radius: 1.0 - z,
+                    },
+                    [tri[0], tri[1], tri[2], [0.0; 3]],
+                ),
+            ];
+            for (kind, x) in cases {
+                let Some(j) = derivatives(kind, &x, dhat, kappa) else {
+                    continue;
+                };
+                let f = formula(kind, &x);
+                regions.insert(
+                    format!("{kind:?}")
+                        .split(' ')
+                        .next()
+                        .map(String::from)
+                        .unwrap_or_default()
+                        + &format!("{:?}", f.live().1),
+                );
+                let (c, r) = match kind {
+                    Kind::EdgeSphere { center, radius } | Kind::FaceSphere { center, radius } => {
+                        (center, radius)
+                    }
+                    _ => ([0.0; 3], 0.0),
+                };
+                let mut full =
+                    barrier_jet(f.squared::<12>(&x, &c, &all), &all, r, dhat, kappa).unwrap();
+                if let Kind::EdgeEdge { eps } = kind {
+                    let cross = edge_cross_squared(&all.map(|k| Vec3::point(&x, k)));
+                    let (m, dm, ddm) = mollifier(cross.v, eps);
+                    full = full * cross.map(m, dm, ddm);
+                }
+                let scale = full.h.amax().max(full.g.amax()).max(1e-300);
+                assert!((j.v - full.v).abs() <= 1e-12 * full.v.abs(), "{kind:?}");
+                assert!((j.g - full.g).amax() <= 1e-12 * scale, "{kind:?} gradient");
+                assert!((j.h - full.h).amax() <= 1e-12 * scale, "{kind:?} Hessian");
+            }
+        }
+        // Every kind met with one, two, three (and for the point and edges, four) live points.
+        for region in [
+            "PointTriangle2",
+            "PointTriangle3",
+            "PointTriangle4",
+            "EdgeEdge2",
+            "EdgeEdge3",
+            "EdgeEdge4",
+            "EdgeSphere1",
+            "EdgeSphere2",
+            "FaceSphere1",
+            "FaceSphere2",
+            "FaceSphere3",
+        ] {
+            assert!(regions.contains(region), "{region} not met: {regions:?}");
+        }
     }
 
     /// The mollified edge–edge energy goes to zero as the edges turn parallel, and is
