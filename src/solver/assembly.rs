@@ -8,6 +8,17 @@
 
 use crate::energy::{Energy, HessianMode, HessianTriplets};
 
+/// The `(row, column)` free-DOF indices of every entry `push` pushes, in push order.
+fn pushed(full_to_free: &[u32], push: impl FnOnce(&mut HessianTriplets)) -> (Vec<u32>, Vec<u32>) {
+    let (mut rows, mut cols) = (Vec::new(), Vec::new());
+    push(&mut HessianTriplets::pattern(
+        full_to_free,
+        &mut rows,
+        &mut cols,
+    ));
+    (rows, cols)
+}
+
 /// A lower-triangular CSC pattern over the free DOFs and the slot of every pushed entry.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct HessianPattern {
@@ -37,11 +48,7 @@ impl HessianPattern {
         n: usize,
         push: impl FnOnce(&mut HessianTriplets),
     ) -> Self {
-        let (mut rows, mut cols) = (Vec::new(), Vec::new());
-        {
-            let mut sink = HessianTriplets::pattern(full_to_free, &mut rows, &mut cols);
-            push(&mut sink);
-        }
+        let (rows, cols) = pushed(full_to_free, push);
         // Sort (col, row) keys of pushed entries plus the diagonal, then deduplicate.
         let mut keys: Vec<u64> = rows
             .iter()
@@ -79,6 +86,44 @@ impl HessianPattern {
             slots,
             diagonal,
         }
+    }
+
+    /// This pattern's structure with the slots of whatever `energy` pushes at `x` now, if
+    /// every entry it pushes falls in that structure; `None` if one couples DOFs the structure
+    /// does not.
+    ///
+    /// A term whose push sequence changed without new coupling — a contact pair entering the
+    /// barrier's range between nodes that a membrane already couples, as every cloth–sphere
+    /// pair does — then keeps the matrix's structure, and with it the elimination order and
+    /// the symbolic factorisation: only the slots are found again, by a search per entry.
+    pub fn reslot(&self, energy: &dyn Energy, x: &[f64], full_to_free: &[u32]) -> Option<Self> {
+        self.reslot_with(full_to_free, |sink| {
+            energy.add_hessian(x, HessianMode::Exact, sink)
+        })
+    }
+
+    /// [`HessianPattern::reslot`] for whatever `push` pushes into the sink.
+    pub fn reslot_with(
+        &self,
+        full_to_free: &[u32],
+        push: impl FnOnce(&mut HessianTriplets),
+    ) -> Option<Self> {
+        let (rows, cols) = pushed(full_to_free, push);
+        let slots = rows
+            .iter()
+            .zip(&cols)
+            .map(|(&r, &c)| {
+                let column = self.col_ptr[c as usize]..self.col_ptr[c as usize + 1];
+                let rows = &self.row_idx[column.clone()];
+                rows.binary_search(&(r as usize))
+                    .ok()
+                    .map(|k| (column.start + k) as u32)
+            })
+            .collect::<Option<Vec<u32>>>()?;
+        Some(Self {
+            slots,
+            ..self.clone()
+        })
     }
 
     /// `out = A v` for the symmetric matrix whose lower triangle `values` holds on this pattern.
@@ -184,5 +229,71 @@ mod tests {
             HessianMode::Exact,
         );
         approx::assert_relative_eq!(d0, k1[(0, 0)] + k2[(0, 0)], epsilon = 1e-14);
+    }
+
+    /// A new push sequence that couples nothing new keeps the structure and finds its slots:
+    /// the values assembled through them equal a fresh build's, entry for entry. One that
+    /// couples two DOFs the structure does not is refused (red if `reslot` accepted an entry
+    /// outside the structure, or found a wrong slot).
+    #[test]
+    fn a_reordered_push_keeps_the_structure_and_a_new_coupling_does_not() {
+        let x = [0.0, 0.0, 0.0, 1.0, 0.1, 0.0, 2.0, 0.0, 0.3, 2.5, 0.7, 0.1];
+        let map = DofMap::new(&[false; 4]);
+        let chain = |pairs: &[(usize, usize)]| {
+            Springs::new(
+                pairs
+                    .iter()
+                    .map(|&(a, b)| Spring::new(a, b, 1.0 + a as f64, 1.5))
+                    .collect(),
+                4,
+            )
+            .unwrap()
+        };
+        let built =
+            HessianPattern::build(&chain(&[(0, 1), (1, 2), (2, 3)]), &x, &map.full_to_free, 12);
+        // The same springs pushed in another order, and one spring fewer: no new coupling.
+        for pairs in [&[(2, 3), (0, 1), (1, 2)][..], &[(1, 2), (0, 1)][..]] {
+            let springs = chain(pairs);
+            let mut values = Vec::new();
+            let reslotted = built.reslot(&springs, &x, &map.full_to_free).unwrap();
+            assert_eq!(
+                (&reslotted.col_ptr, &reslotted.row_idx),
+                (&built.col_ptr, &built.row_idx)
+            );
+            assert!(reslotted.assemble(
+                &springs,
+                &x,
+                &map.full_to_free,
+                HessianMode::Exact,
+                &[1.0; 12],
+                &mut values
+            ));
+            // A fresh build of these springs on their own (smaller) structure, compared entry
+            // by entry at each of its (row, column) positions.
+            let fresh = HessianPattern::build(&springs, &x, &map.full_to_free, 12);
+            let mut expected = Vec::new();
+            assert!(fresh.assemble(
+                &springs,
+                &x,
+                &map.full_to_free,
+                HessianMode::Exact,
+                &[1.0; 12],
+                &mut expected
+            ));
+            for c in 0..12 {
+                let entries = built.col_ptr[c]..built.col_ptr[c + 1];
+                for (&r, &value) in built.row_idx[entries.clone()].iter().zip(&values[entries]) {
+                    let column = fresh.col_ptr[c]..fresh.col_ptr[c + 1];
+                    let want = fresh.row_idx[column.clone()]
+                        .binary_search(&r)
+                        .map_or(0.0, |j| expected[column.start + j]);
+                    approx::assert_relative_eq!(value, want, epsilon = 1e-14);
+                }
+            }
+        }
+        // 0–3 are not coupled by the chain.
+        assert!(built
+            .reslot(&chain(&[(0, 1), (0, 3)]), &x, &map.full_to_free)
+            .is_none());
     }
 }

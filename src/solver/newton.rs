@@ -227,6 +227,27 @@ impl NewtonCache {
         if fresh {
             return None;
         }
+        // The terms push a new sequence; where it adds no coupling the structure, its order
+        // and its analysis stay.
+        let same = self
+            .pattern
+            .as_ref()
+            .filter(|p| p.n == n)
+            .and_then(|p| ip.with_full(y, |x| p.reslot(energy, x, &map.full_to_free)));
+        if let Some(pattern) = same {
+            ip.with_full(y, |x| {
+                pattern.assemble(
+                    energy,
+                    x,
+                    &map.full_to_free,
+                    mode,
+                    ip.inertia(),
+                    &mut self.values,
+                )
+            });
+            self.pattern = Some(pattern);
+            return None;
+        }
         let pattern = ip.with_full(y, |x| {
             HessianPattern::build(energy, x, &map.full_to_free, n)
         });
