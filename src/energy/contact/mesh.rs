@@ -1011,6 +1011,28 @@ impl MeshContact {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// The smallest distance at `x` of any pair whose primitives' boxes come within `reach` of
+    /// each other (self pairs only with `self_only`), infinite with none: one broad phase on the
+    /// boxes at `x`, padded by `reach`, nothing stored.
+    ///
+    /// For a reach far above `d̂` (one edge length, as [`super::SurfaceCheck`] asks): the
+    /// neighbour lists [`MeshContact::closest`] goes through add a skin of several reaches to
+    /// every node, which at that reach lists thousands of pairs per vertex.
+    pub fn closest_within(&self, x: &[f64], reach: f64, self_only: bool) -> f64 {
+        let still = vec![0.0; x.len()];
+        let nodes = self.nodes;
+        let keep = |id: &PairId| {
+            if self_only && !(id.kind <= EE && id.v.iter().take(4).all(|&v| (v as usize) < nodes)) {
+                return None;
+            }
+            Some(pairs::distance(self.kind(id), &self.points(x, id)))
+        };
+        self.broad_phase(&swept_boxes(x, &still), &[], reach, false, &keep)
+            .into_iter()
+            .map(|(_, d)| d)
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// The barrier energy of every pair at `x`.
     pub fn energy(&self, x: &[f64], dhat: f64, kappa: f64) -> f64 {
         self.candidates_at(x, dhat)

@@ -411,7 +411,7 @@ impl SurfaceCheck {
     /// that share no vertex at `x` (full), m: exact among pairs within one mean edge length
     /// of each other (a cloth always has some), infinite with none.
     pub fn closest(&self, x: &[f64]) -> f64 {
-        self.mesh.closest(x, self.reach, true)
+        self.mesh.closest_within(x, self.reach, true)
     }
 
     /// The first edge crossing a triangle at `x`, if there is one.
