@@ -1069,20 +1069,25 @@ impl MeshContact {
         smoothing: &Smoothing,
         out: &mut HessianTriplets,
     ) {
-        let mut blocks: Vec<(PairId, SMatrix<f64, 12, 12>)> = Vec::new();
-        for id in self.candidates_at(x, dhat) {
+        // The blocks stay where they are computed; only (pair, index) keys are sorted.
+        let candidates = self.candidates_at(x, dhat);
+        let mut keys: Vec<(PairId, u32)> = Vec::with_capacity(candidates.len() + self.lagged.len());
+        let mut blocks: Vec<SMatrix<f64, 12, 12>> = Vec::with_capacity(keys.capacity());
+        for id in candidates {
             let kind = self.kind(&id);
             if let Some(j) = pairs::derivatives(kind, &self.points(x, &id), dhat, kappa) {
-                blocks.push((id, j.h));
+                keys.push((id, blocks.len() as u32));
+                blocks.push(j.h);
             }
         }
         for f in &self.lagged {
-            blocks.push((f.id, self.friction_hessian(f, x, smoothing)));
+            keys.push((f.id, blocks.len() as u32));
+            blocks.push(self.friction_hessian(f, x, smoothing));
         }
-        blocks.sort_unstable_by_key(|b| b.0);
+        keys.sort_unstable_by_key(|b| b.0);
         let pattern = {
             let mut p = self.lock_pattern();
-            let new: Vec<PairId> = blocks
+            let new: Vec<PairId> = keys
                 .iter()
                 .map(|b| b.0)
                 .filter(|id| p.binary_search(id).is_err())
@@ -1097,8 +1102,8 @@ impl MeshContact {
         let mut k = 0;
         for id in &pattern {
             let mut h = SMatrix::<f64, 12, 12>::zeros();
-            while k < blocks.len() && blocks[k].0 == *id {
-                h += blocks[k].1;
+            while k < keys.len() && keys[k].0 == *id {
+                h += blocks[keys[k].1 as usize];
                 k += 1;
             }
             let n = match id.kind {
