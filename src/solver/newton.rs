@@ -441,6 +441,10 @@ impl NewtonCache {
 /// 68 iterations (adaptive alone: 57), leaves the benchmark cloth at N = 64 as it was (10.3
 /// its, 12.0 fact/step; N = 81 12.95 / 14.6 against 12.8 / 14.4) and `cloth-sphere` at 48²
 /// near it (26.2 / 19.9 against 25.8 / 17.7); 2 handed back too soon there (27.0 / 29.8).
+/// Re-measured under the mixed tension and the exact preconditioner (2026-12-17, after the
+/// contact speed-ups; its / fact per step): 2 — `cloth-sphere` 27.5 / 29.8 (594 → 778 ms);
+/// 3 — a step of the N = 64 cloth left unconverged; 8 — `cloth-sphere` 25.8 / 17.8 but the
+/// longest N = 81 step 71 and `shell-sphere` 887 against 834 ms. 4 stays.
 const STALL_FACTOR: usize = 4;
 
 /// `progressive` tries the true Hessian again after a full step this close to converging (in
