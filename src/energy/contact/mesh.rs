@@ -903,8 +903,9 @@ impl MeshContact {
         let lowest = |id: &PairId, limit: f64| {
             let (kind, px, pd) = motion(id);
             let l = ccd::motion_bound(kind, &pd);
-            if ccd::sphere_gap(kind, &px) - l >= limit {
-                return ccd::sphere_gap(kind, &px) - l;
+            let bound = ccd::sphere_gap(kind, &px) - l;
+            if bound >= limit {
+                return bound;
             }
             ccd::gap_and_motion(kind, &px, &pd).0 - l
         };
