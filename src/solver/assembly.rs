@@ -49,10 +49,15 @@ impl HessianPattern {
         push: impl FnOnce(&mut HessianTriplets),
     ) -> Self {
         let (rows, cols) = pushed(full_to_free, push);
+        Self::from_entries(&rows, &cols, n)
+    }
+
+    /// The pattern of the entries `(rows[k], cols[k])`, pushed in that order.
+    fn from_entries(rows: &[u32], cols: &[u32], n: usize) -> Self {
         // Sort (col, row) keys of pushed entries plus the diagonal, then deduplicate.
         let mut keys: Vec<u64> = rows
             .iter()
-            .zip(&cols)
+            .zip(cols)
             .map(|(&r, &c)| ((c as u64) << 32) | r as u64)
             .chain((0..n as u64).map(|d| (d << 32) | d))
             .collect();
@@ -67,25 +72,33 @@ impl HessianPattern {
         for j in 0..n {
             col_ptr[j + 1] += col_ptr[j];
         }
-        let slot_of = |r: u32, c: u32| -> u32 {
-            let (lo, hi) = (col_ptr[c as usize], col_ptr[c as usize + 1]);
-            // the key is present by construction
-            let pos = row_idx[lo..hi].partition_point(|&x| x < r as usize);
-            (lo + pos) as u32
-        };
-        let slots = rows
-            .iter()
-            .zip(&cols)
-            .map(|(&r, &c)| slot_of(r, c))
-            .collect();
-        let diagonal = (0..n as u32).map(|d| slot_of(d, d)).collect();
-        Self {
+        let mut pattern = Self {
             n,
             col_ptr,
             row_idx,
-            slots,
-            diagonal,
-        }
+            slots: Vec::new(),
+            diagonal: Vec::new(),
+        };
+        let diagonal: Vec<u32> = (0..n as u32).collect();
+        // Every key is present by construction.
+        pattern.diagonal = pattern.slots_of(&diagonal, &diagonal).unwrap_or_default();
+        pattern.slots = pattern.slots_of(rows, cols).unwrap_or_default();
+        pattern
+    }
+
+    /// The value slot of every entry `(rows[k], cols[k])`, or `None` if one is not in the
+    /// structure.
+    fn slots_of(&self, rows: &[u32], cols: &[u32]) -> Option<Vec<u32>> {
+        rows.iter()
+            .zip(cols)
+            .map(|(&r, &c)| {
+                let column = self.col_ptr[c as usize]..self.col_ptr[c as usize + 1];
+                self.row_idx[column.clone()]
+                    .binary_search(&(r as usize))
+                    .ok()
+                    .map(|k| (column.start + k) as u32)
+            })
+            .collect()
     }
 
     /// This pattern's structure with the slots of whatever `energy` pushes at `x` now, if
@@ -97,33 +110,36 @@ impl HessianPattern {
     /// pair does — then keeps the matrix's structure, and with it the elimination order and
     /// the symbolic factorisation: only the slots are found again, by a search per entry.
     pub fn reslot(&self, energy: &dyn Energy, x: &[f64], full_to_free: &[u32]) -> Option<Self> {
-        self.reslot_with(full_to_free, |sink| {
+        let (rows, cols) = pushed(full_to_free, |sink| {
             energy.add_hessian(x, HessianMode::Exact, sink)
-        })
-    }
-
-    /// [`HessianPattern::reslot`] for whatever `push` pushes into the sink.
-    pub fn reslot_with(
-        &self,
-        full_to_free: &[u32],
-        push: impl FnOnce(&mut HessianTriplets),
-    ) -> Option<Self> {
-        let (rows, cols) = pushed(full_to_free, push);
-        let slots = rows
-            .iter()
-            .zip(&cols)
-            .map(|(&r, &c)| {
-                let column = self.col_ptr[c as usize]..self.col_ptr[c as usize + 1];
-                let rows = &self.row_idx[column.clone()];
-                rows.binary_search(&(r as usize))
-                    .ok()
-                    .map(|k| (column.start + k) as u32)
-            })
-            .collect::<Option<Vec<u32>>>()?;
-        Some(Self {
+        });
+        self.slots_of(&rows, &cols).map(|slots| Self {
             slots,
             ..self.clone()
         })
+    }
+
+    /// The pattern of what `energy` pushes at `x` on `n` free DOFs, recorded once:
+    /// `previous`'s structure with new slots where every entry falls in it
+    /// ([`HessianPattern::reslot`]), else a new structure. The flag says which (`true`: new).
+    pub fn refit(
+        previous: Option<&Self>,
+        energy: &dyn Energy,
+        x: &[f64],
+        full_to_free: &[u32],
+        n: usize,
+    ) -> (Self, bool) {
+        let (rows, cols) = pushed(full_to_free, |sink| {
+            energy.add_hessian(x, HessianMode::Exact, sink)
+        });
+        let kept = previous.filter(|p| p.n == n).and_then(|p| {
+            p.slots_of(&rows, &cols)
+                .map(|slots| Self { slots, ..p.clone() })
+        });
+        match kept {
+            Some(p) => (p, false),
+            None => (Self::from_entries(&rows, &cols, n), true),
+        }
     }
 
     /// `out = A v` for the symmetric matrix whose lower triangle `values` holds on this pattern.
@@ -291,9 +307,21 @@ mod tests {
                 }
             }
         }
-        // 0–3 are not coupled by the chain.
-        assert!(built
-            .reslot(&chain(&[(0, 1), (0, 3)]), &x, &map.full_to_free)
-            .is_none());
+        // 0–3 are not coupled by the chain: refused, and `refit` builds the new structure,
+        // the one a fresh build gives; the reordered chain keeps the old one.
+        let coupled = chain(&[(0, 1), (0, 3)]);
+        assert!(built.reslot(&coupled, &x, &map.full_to_free).is_none());
+        let (refitted, new) =
+            HessianPattern::refit(Some(&built), &coupled, &x, &map.full_to_free, 12);
+        assert!(new);
+        assert_eq!(
+            refitted,
+            HessianPattern::build(&coupled, &x, &map.full_to_free, 12)
+        );
+        let reordered = chain(&[(2, 3), (0, 1), (1, 2)]);
+        let (kept, new) =
+            HessianPattern::refit(Some(&built), &reordered, &x, &map.full_to_free, 12);
+        assert!(!new);
+        assert_eq!(Some(kept), built.reslot(&reordered, &x, &map.full_to_free));
     }
 }

@@ -229,27 +229,8 @@ impl NewtonCache {
         }
         // The terms push a new sequence; where it adds no coupling the structure, its order
         // and its analysis stay.
-        let same = self
-            .pattern
-            .as_ref()
-            .filter(|p| p.n == n)
-            .and_then(|p| ip.with_full(y, |x| p.reslot(energy, x, &map.full_to_free)));
-        if let Some(pattern) = same {
-            ip.with_full(y, |x| {
-                pattern.assemble(
-                    energy,
-                    x,
-                    &map.full_to_free,
-                    mode,
-                    ip.inertia(),
-                    &mut self.values,
-                )
-            });
-            self.pattern = Some(pattern);
-            return None;
-        }
-        let pattern = ip.with_full(y, |x| {
-            HessianPattern::build(energy, x, &map.full_to_free, n)
+        let (pattern, new) = ip.with_full(y, |x| {
+            HessianPattern::refit(self.pattern.as_ref(), energy, x, &map.full_to_free, n)
         });
         ip.with_full(y, |x| {
             pattern.assemble(
@@ -261,6 +242,10 @@ impl NewtonCache {
                 &mut self.values,
             )
         });
+        if !new {
+            self.pattern = Some(pattern);
+            return None;
+        }
         Some(pattern)
     }
 
