@@ -101,27 +101,14 @@ impl HessianPattern {
             .collect()
     }
 
-    /// This pattern's structure with the slots of whatever `energy` pushes at `x` now, if
-    /// every entry it pushes falls in that structure; `None` if one couples DOFs the structure
-    /// does not.
+    /// The pattern of what `energy` pushes at `x` on `n` free DOFs, recorded once:
+    /// `previous`'s structure with new slots where every entry falls in it, else a new
+    /// structure. The flag says which (`true`: new).
     ///
     /// A term whose push sequence changed without new coupling — a contact pair entering the
     /// barrier's range between nodes that a membrane already couples, as every cloth–sphere
     /// pair does — then keeps the matrix's structure, and with it the elimination order and
     /// the symbolic factorisation: only the slots are found again, by a search per entry.
-    pub fn reslot(&self, energy: &dyn Energy, x: &[f64], full_to_free: &[u32]) -> Option<Self> {
-        let (rows, cols) = pushed(full_to_free, |sink| {
-            energy.add_hessian(x, HessianMode::Exact, sink)
-        });
-        self.slots_of(&rows, &cols).map(|slots| Self {
-            slots,
-            ..self.clone()
-        })
-    }
-
-    /// The pattern of what `energy` pushes at `x` on `n` free DOFs, recorded once:
-    /// `previous`'s structure with new slots where every entry falls in it
-    /// ([`HessianPattern::reslot`]), else a new structure. The flag says which (`true`: new).
     pub fn refit(
         previous: Option<&Self>,
         energy: &dyn Energy,
@@ -249,8 +236,8 @@ mod tests {
 
     /// A new push sequence that couples nothing new keeps the structure and finds its slots:
     /// the values assembled through them equal a fresh build's, entry for entry. One that
-    /// couples two DOFs the structure does not is refused (red if `reslot` accepted an entry
-    /// outside the structure, or found a wrong slot).
+    /// couples two DOFs the structure does not gets a new structure, a fresh build's (red if
+    /// `refit` accepted an entry outside the structure, or found a wrong slot).
     #[test]
     fn a_reordered_push_keeps_the_structure_and_a_new_coupling_does_not() {
         let x = [0.0, 0.0, 0.0, 1.0, 0.1, 0.0, 2.0, 0.0, 0.3, 2.5, 0.7, 0.1];
@@ -271,7 +258,9 @@ mod tests {
         for pairs in [&[(2, 3), (0, 1), (1, 2)][..], &[(1, 2), (0, 1)][..]] {
             let springs = chain(pairs);
             let mut values = Vec::new();
-            let reslotted = built.reslot(&springs, &x, &map.full_to_free).unwrap();
+            let (reslotted, new) =
+                HessianPattern::refit(Some(&built), &springs, &x, &map.full_to_free, 12);
+            assert!(!new);
             assert_eq!(
                 (&reslotted.col_ptr, &reslotted.row_idx),
                 (&built.col_ptr, &built.row_idx)
@@ -307,10 +296,8 @@ mod tests {
                 }
             }
         }
-        // 0–3 are not coupled by the chain: refused, and `refit` builds the new structure,
-        // the one a fresh build gives; the reordered chain keeps the old one.
+        // 0–3 are not coupled by the chain: a new structure, the one a fresh build gives.
         let coupled = chain(&[(0, 1), (0, 3)]);
-        assert!(built.reslot(&coupled, &x, &map.full_to_free).is_none());
         let (refitted, new) =
             HessianPattern::refit(Some(&built), &coupled, &x, &map.full_to_free, 12);
         assert!(new);
@@ -318,10 +305,5 @@ mod tests {
             refitted,
             HessianPattern::build(&coupled, &x, &map.full_to_free, 12)
         );
-        let reordered = chain(&[(2, 3), (0, 1), (1, 2)]);
-        let (kept, new) =
-            HessianPattern::refit(Some(&built), &reordered, &x, &map.full_to_free, 12);
-        assert!(!new);
-        assert_eq!(Some(kept), built.reslot(&reordered, &x, &map.full_to_free));
     }
 }

@@ -1000,14 +1000,11 @@ impl MeshContact {
         self.invalidate();
     }
 
-    /// The smallest distance of any candidate pair at `x` (self pairs only with `self_only`).
-    pub fn closest(&self, x: &[f64], dhat: f64, self_only: bool) -> f64 {
+    /// The smallest distance of any candidate pair at `x` (the pairs within `dhat`, from the
+    /// stored candidates when they cover `x`).
+    pub fn closest(&self, x: &[f64], dhat: f64) -> f64 {
         self.candidates_at(x, dhat)
             .iter()
-            .filter(|id| {
-                !self_only
-                    || (id.kind <= EE && id.v.iter().take(4).all(|&v| (v as usize) < self.nodes))
-            })
             .map(|id| pairs::distance(self.kind(id), &self.points(x, id)))
             .fold(f64::INFINITY, f64::min)
     }

@@ -659,7 +659,7 @@ impl Contact {
     fn closest_pair(&self, x: &[f64]) -> f64 {
         self.mesh
             .as_ref()
-            .map_or(f64::INFINITY, |m| m.closest(x, self.dhat, false))
+            .map_or(f64::INFINITY, |m| m.closest(x, self.dhat))
     }
 
     /// Sets the stick velocity `ε_v` (m/s) of friction's smoothing (default 1e-3 m/s).
