@@ -9,6 +9,8 @@
 //! resolution (default the scene's), `STEPS` a comma-separated list of step numbers to trace
 //! (default: the step with the most iterations) and `HESSIAN` a `[solver] hessian` value. One
 //! line per step comes first: iterations, factorisations and milliseconds.
+//! `ACCEPT_UNCONVERGED=1` in the environment keeps going past a step that reaches the cap
+//! (`on_unconverged = "accept"`), so that step can be traced.
 //!
 //! On the benchmark cloth at N = 64 without the default hand-over to the trust region (a copy
 //! of `scenes/bench-cloth.toml` with `trust_region_after = 0`; step 30: 61 iterations) it shows
@@ -52,6 +54,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .apply(&mut scene.solver)?;
     }
     scene.solver.record_history = true;
+    if std::env::var_os("ACCEPT_UNCONVERGED").is_some() {
+        scene.solver.on_unconverged = optistep::solver::UnconvergedPolicy::Accept;
+    }
     let mut sim = scene.simulation()?;
     let mut steps = Vec::with_capacity(scene.steps);
     println!("{:>5} {:>5} {:>7} {:>9}", "step", "its", "factor", "ms");

@@ -342,23 +342,37 @@ fn membrane_strain_rate_damping() {
     assert!(d.energy(&rotated) < 1e-12 * d.energy(&stretching));
 }
 
-/// `stiff-cloth-1000` (Y h = 1e7 N/m) converges every step within the default iteration cap
-/// with its scene's solver (Levenberg–Marquardt), and stays nearly inextensible; here at
-/// resolution 12 and 15 steps to keep the suite fast.
+/// `stiff-cloth-1000` (Y h = 1e7 N/m) converges every one of its 60 steps under the default
+/// solver settings (the scene sets only its tolerance) within the default cap of 100
+/// iterations and with at most 15 per step on average (issue 10's goal), and stays nearly
+/// inextensible. What makes it converge is the membrane's mixed stress: with the primal stress
+/// the same solver reaches the cap in step 1 (checked by
+/// `the_thousandfold_stiff_cloth_needs_the_mixed_stress`).
 #[test]
-fn the_thousandfold_stiff_cloth_converges_within_the_default_cap() {
-    let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+fn the_thousandfold_stiff_cloth_converges_under_the_defaults() {
+    let scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+    let defaults = optistep::solver::SolverSettings {
+        tolerance: scene.solver.tolerance,
+        ..Default::default()
+    };
+    assert_eq!(scene.solver, defaults);
     assert_eq!(scene.solver.max_iterations, 100);
-    scene.set_resolution(12).unwrap();
     let mut sim = scene.simulation().unwrap();
-    let mut worst = 0;
-    for _ in 0..15 {
+    // The scene's n × n grid.
+    let n = ((sim.system().positions.len() / 3) as f64).sqrt().round() as usize;
+    let (mut worst, mut total) = (0, 0);
+    for _ in 0..scene.steps {
         let s = sim.step().unwrap();
+        assert_eq!(s.status, optistep::solver::StepStatus::Converged);
         worst = worst.max(s.newton_iterations);
+        total += s.newton_iterations;
     }
-    assert!(worst < 100, "{worst}");
+    let mean = total as f64 / scene.steps as f64;
+    assert!(
+        worst < 100 && mean <= 15.0,
+        "{mean} per step, {worst} at most"
+    );
     let x = &sim.system().positions;
-    let n = 12;
     let spacing = 1.0 / (n - 1) as f64;
     for j in 0..n {
         for i in 0..n - 1 {
@@ -370,4 +384,22 @@ fn the_thousandfold_stiff_cloth_converges_within_the_default_cap() {
             assert!((d / spacing - 1.0).abs() < 2e-3, "edge {a}-{b}: {d}");
         }
     }
+}
+
+/// The same cloth with the primal stress (`tension = "primal"`, otherwise the defaults) reaches
+/// the cap of 100 iterations in its first step: each Newton step turning the stiff membrane
+/// about its pinned corners counts the straight step's stretch times `Y h`.
+#[test]
+fn the_thousandfold_stiff_cloth_needs_the_mixed_stress() {
+    let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+    scene.solver.tension = optistep::solver::Tension::Primal;
+    let mut sim = scene.simulation().unwrap();
+    assert!(matches!(
+        sim.step(),
+        Err(optistep::StepError::NotConverged {
+            step: 1,
+            iterations: 100,
+            ..
+        })
+    ));
 }

@@ -875,6 +875,8 @@ fn the_mixed_tension_follows_stiff_springs_in_a_fraction_of_the_iterations() {
 struct Probe {
     advances: std::sync::Arc<std::sync::atomic::AtomicUsize>,
     dropped: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// advances counted when the term was told to release its forces (`usize::MAX`: never)
+    released_after: std::sync::Arc<std::sync::atomic::AtomicUsize>,
 }
 
 impl optistep::energy::Energy for Probe {
@@ -909,13 +911,19 @@ impl optistep::energy::Energy for Probe {
         self.advances
             .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     }
+    fn release_forces(&self) {
+        let n = self.advances.load(std::sync::atomic::Ordering::Relaxed);
+        self.released_after
+            .store(n, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
-/// `tension = "mixed"`: the carried forces move along the first eight iterations' steps only;
-/// a step still unconverged then drops them (primal directions for the rest), and the next
-/// step carries again. The primal formulation never advances them.
+/// `tension = "mixed"`: the carried forces move along every accepted step; a step still
+/// unconverged after eight iterations tells the terms once, at the eighth acceptance, to
+/// release theirs (springs take primal directions for the rest, membranes keep their stress),
+/// and the next step carries again. The primal formulation never advances them.
 #[test]
-fn a_long_mixed_step_takes_primal_directions_after_eight_iterations() {
+fn a_long_mixed_step_releases_the_carried_forces_after_eight_iterations() {
     use optistep::solver::Tension;
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     use std::sync::Arc;
@@ -923,14 +931,16 @@ fn a_long_mixed_step_takes_primal_directions_after_eight_iterations() {
         let mut sys = optistep::System::new();
         sys.add_node([-20.0, 0.0, 0.0], [0.0; 3], 1e-3, false)
             .unwrap();
-        let (advances, dropped) = (
+        let (advances, dropped, released_after) = (
             Arc::new(AtomicUsize::new(0)),
             Arc::new(AtomicBool::new(false)),
+            Arc::new(AtomicUsize::new(usize::MAX)),
         );
         let mut energy = optistep::energy::EnergySet::new();
         energy.push(Probe {
             advances: advances.clone(),
             dropped: dropped.clone(),
+            released_after: released_after.clone(),
         });
         let settings = SolverSettings {
             tension,
@@ -942,11 +952,13 @@ fn a_long_mixed_step_takes_primal_directions_after_eight_iterations() {
         for step in 1..=2 {
             advances.store(0, Ordering::Relaxed);
             dropped.store(false, Ordering::Relaxed);
+            released_after.store(usize::MAX, Ordering::Relaxed);
             let s = sim.step().unwrap_or_else(|e| panic!("{e}"));
             assert_ne!(s.criterion, Criterion::None);
-            let (advanced, was_dropped) = (
+            let (advanced, was_dropped, released) = (
                 advances.load(Ordering::Relaxed),
                 dropped.load(Ordering::Relaxed),
+                released_after.load(Ordering::Relaxed),
             );
             eprintln!(
                 "{tension:?} step {step}: {} iterations, {advanced} advances, dropped {was_dropped}",
@@ -954,15 +966,19 @@ fn a_long_mixed_step_takes_primal_directions_after_eight_iterations() {
             );
             match tension {
                 // Primal: the simulation switches carrying off at every step's start.
-                Tension::Primal => assert!(advanced == 0 && was_dropped),
+                Tension::Primal => {
+                    assert!(advanced == 0 && was_dropped && released == usize::MAX)
+                }
                 Tension::Mixed if s.newton_iterations > 8 => {
-                    // Iterations 1–7 advance; the eighth's acceptance drops them.
-                    assert_eq!(advanced, 7, "step {step}");
-                    assert!(was_dropped, "step {step}");
+                    // Iterations 1–7 advance, the eighth's acceptance releases, and every
+                    // accepted step advances what is still carried.
+                    assert_eq!(released, 7, "step {step}");
+                    assert_eq!(advanced, s.newton_iterations, "step {step}");
+                    assert!(!was_dropped, "step {step}");
                 }
                 Tension::Mixed => {
                     assert_eq!(advanced, s.newton_iterations, "step {step}");
-                    assert!(!was_dropped, "step {step}");
+                    assert!(!was_dropped && released == usize::MAX, "step {step}");
                 }
             }
         }

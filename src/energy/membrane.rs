@@ -1,5 +1,6 @@
 //! St. Venant–Kirchhoff membrane on triangles.
 
+use super::carried::Carried;
 use super::{check_triangles, Energy, HessianMode, HessianTriplets};
 use crate::error::ModelError;
 use nalgebra::{Matrix2, Matrix3, SMatrix, Vector3};
@@ -65,6 +66,21 @@ impl MembraneMaterial {
 /// is `A h Bᵀ (∂P/∂F) B` with `B = ∂F/∂x` constant, projected per element by eigen-clamping
 /// the 9×9 block. Zero, with zero gradient, at the rest shape and under rigid motions of it.
 ///
+/// Under the mixed formulation ([`crate::solver::Tension::Mixed`]) the Hessian's stress (or
+/// geometric) part `δF S` uses a second Piola–Kirchhoff stress `S` carried per element across
+/// Newton iterations instead of `S(x)`, moved along each accepted step `α dx` to its value
+/// linearised in the Green strain,
+///
+/// $$ S \leftarrow (1 - \alpha)\, S + \alpha \left( 2\mu (G + \delta G) + \lambda \operatorname{tr}(G + \delta G)\, I \right),
+///    \quad \delta G = \operatorname{sym}(F^\top \delta F), \quad \delta F = D_s(dx)\, D_m^{-1}, $$
+///
+/// the Schur complement of the Newton system in `(x, S)` (see [`super::Springs`] for the same
+/// for a spring's tension): a step that turns a stiff triangle out of its plane counts the
+/// stress its linearisation promised, not the spurious `O(‖dx‖²)` stretch of a straight step
+/// along an arc times `Y h`. Its compression is floored at the primal stress's (see
+/// `Membrane::floored`), so the mixed Hessian is no more indefinite than the primal one.
+/// Energy and gradient are unchanged.
+///
 /// ```
 /// use optistep::energy::{Energy, Membrane};
 /// let rest = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
@@ -79,6 +95,8 @@ pub struct Membrane {
     mu: f64,
     lambda: f64,
     thickness: f64,
+    /// Stresses `S` (`S₀₀, S₀₁, S₁₁` per element, Pa) of the mixed formulation.
+    stress: Carried,
 }
 
 impl Membrane {
@@ -182,6 +200,7 @@ impl Membrane {
             mu,
             lambda,
             thickness,
+            stress: Carried::default(),
         })
     }
 
@@ -203,16 +222,34 @@ impl Membrane {
         (g, s)
     }
 
+    /// A carried stress `S` with its compression floored at the primal stress's: each
+    /// eigenvalue raised to at least `min(0, λ_min(S(x)))`. A step's linearisation promises the
+    /// compression of a triangle it buckles, which the primal stress of the bent triangle does
+    /// not have; compression deeper than the iterate's own makes the mixed Hessian indefinite
+    /// where the primal one is not, and each shift that follows costs a factorisation
+    /// (`tablecloth`, 2026-12-17: 9.2 against 8.1 factorisations per step unfloored, 8.0
+    /// floored; `shell-sphere` 13.2, 12.4, primal 11.8). Tension is left alone: the spurious
+    /// stretch the mixed form removes is tensile. Near the solution the carried stress is
+    /// the primal one and the floor is inactive.
+    fn floored(&self, e: &Element, x: &[f64], carried: Matrix2<f64>) -> Matrix2<f64> {
+        let primal = self.stress(&self.deformation(e, x)).1;
+        let floor = primal.symmetric_eigenvalues().min().min(0.0);
+        let eigen = carried.symmetric_eigen();
+        if eigen.eigenvalues.min() >= floor {
+            return carried;
+        }
+        let raised = eigen.eigenvalues.map(|l| l.max(floor));
+        eigen.eigenvectors * Matrix2::from_diagonal(&raised) * eigen.eigenvectors.transpose()
+    }
+
     /// The element Hessian `A h Bᵀ K B` at `x`, with `B = ∂F/∂x` and `K` applying to each basis
-    /// direction `δF`: `δP = F δS` (the strain part) plus, with `stress`, `δF S` (the stress, or
-    /// geometric, part), where `δS = 2μ δG + λ tr(δG) I`, `δG = ½(δFᵀF + FᵀδF)`.
-    fn element_hessian(&self, e: &Element, x: &[f64], stress: bool) -> Matrix9 {
+    /// direction `δF`: `δP = F δS` (the strain part) plus `δF S` (the stress, or geometric,
+    /// part), where `δS = 2μ δG + λ tr(δG) I`, `δG = ½(δFᵀF + FᵀδF)`. `stress` gives `S`:
+    /// `None` for `S(F)` at `x` (the exact Hessian), a carried stress for the mixed form, zero
+    /// for the strain part alone.
+    fn element_hessian(&self, e: &Element, x: &[f64], stress: Option<Matrix2<f64>>) -> Matrix9 {
         let f = self.deformation(e, x);
-        let s = if stress {
-            self.stress(&f).1
-        } else {
-            Matrix2::zeros()
-        };
+        let s = stress.unwrap_or_else(|| self.stress(&f).1);
         let mut kf = Matrix6::zeros();
         for col in 0..6 {
             let mut df = Matrix3x2::zeros();
@@ -239,7 +276,7 @@ impl Membrane {
         self.elements
             .iter()
             .map(|e| {
-                let k = self.element_hessian(e, x, false);
+                let k = self.element_hessian(e, x, Some(Matrix2::zeros()));
                 (e.nodes, (k + k.transpose()) * 0.5)
             })
             .collect()
@@ -305,9 +342,49 @@ impl Energy for Membrane {
         }
     }
 
+    fn carry_forces(&self, on: bool) {
+        self.stress.set(on);
+    }
+
+    /// `S ← (1 − α) S + α S_lin`, the stress linearised in the Green strain along `dx`; the
+    /// first call of a simulation seeds `S = S(x)` before moving it.
+    fn advance_forces(&self, x: &[f64], dx: &[f64], alpha: f64) {
+        let mut carried = self.stress.lock();
+        if !carried.on {
+            return;
+        }
+        if carried.values.len() != 3 * self.elements.len() {
+            carried.values = self
+                .elements
+                .iter()
+                .flat_map(|e| {
+                    let s = self.stress(&self.deformation(e, x)).1;
+                    [s[(0, 0)], s[(0, 1)], s[(1, 1)]]
+                })
+                .collect();
+        }
+        for (sigma, e) in carried.values.chunks_exact_mut(3).zip(&self.elements) {
+            let f = self.deformation(e, x);
+            let df = self.deformation(e, dx);
+            let g = (f.transpose() * f - Matrix2::identity()) * 0.5
+                + (df.transpose() * f + f.transpose() * df) * 0.5;
+            let s = g * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * g.trace());
+            for (value, linearised) in sigma.iter_mut().zip([s[(0, 0)], s[(0, 1)], s[(1, 1)]]) {
+                *value = (1.0 - alpha) * *value + alpha * linearised;
+            }
+        }
+    }
+
     fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets) {
-        for e in &self.elements {
-            let mut h = self.element_hessian(e, x, true);
+        let carried = self.stress.lock();
+        let stresses = (carried.on && carried.values.len() == 3 * self.elements.len())
+            .then_some(carried.values.as_slice());
+        for (i, e) in self.elements.iter().enumerate() {
+            let stress = stresses.map(|s| {
+                let s = &s[3 * i..3 * i + 3];
+                self.floored(e, x, Matrix2::new(s[0], s[1], s[1], s[2]))
+            });
+            let mut h = self.element_hessian(e, x, stress);
             if mode.filters() {
                 h = (h + h.transpose()) * 0.5;
                 super::psd::filter_translation_free(&mut h, mode);
@@ -319,5 +396,144 @@ impl Energy for Membrane {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// The exact Hessian at `x`, dense and row-major (lower triangle filled).
+    fn hessian(m: &Membrane, x: &[f64]) -> Vec<f64> {
+        let identity = HessianTriplets::identity_map(x.len());
+        let mut h = vec![0.0; x.len() * x.len()];
+        m.add_hessian(
+            x,
+            HessianMode::Exact,
+            &mut HessianTriplets::dense(&identity, &mut h),
+        );
+        h
+    }
+
+    /// The one element's strain part `A h Bᵀ (F δS) B` at `x`, row-major.
+    fn strain_part(m: &Membrane, x: &[f64]) -> Vec<f64> {
+        let k = m.strain_stiffness(x)[0].1;
+        (0..81).map(|i| k[(i / 9, i % 9)]).collect()
+    }
+
+    /// The stress (geometric) part of the Hessian at `x`, `H(x) − strain part(x)`: linear in the
+    /// stress `S(x)` and independent of `x` otherwise, so a combination of these is the
+    /// geometric part of the same combination of stresses.
+    fn stress_part(m: &Membrane, x: &[f64]) -> Vec<f64> {
+        let (h, k) = (hessian(m, x), strain_part(m, x));
+        h.iter().zip(&k).map(|(a, b)| a - b).collect()
+    }
+
+    fn assert_lower(actual: &[f64], expected: &[f64]) {
+        let scale = expected.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+        for i in 0..9 {
+            for j in 0..=i {
+                assert_relative_eq!(
+                    actual[9 * i + j],
+                    expected[9 * i + j],
+                    epsilon = 1e-11 * scale
+                );
+            }
+        }
+    }
+
+    fn add(a: &[f64], b: &[f64], s: f64) -> Vec<f64> {
+        a.iter().zip(b).map(|(x, y)| x + s * y).collect()
+    }
+
+    /// The mixed formulation's stress: primal until the first step, then the one linearised in
+    /// the Green strain, blended by α, dropped when the formulation is switched off, kept by a
+    /// release (membranes keep theirs), never shared by a clone. The Green strain is quadratic
+    /// along a line, so `S(x) + (S(x + dx) − S(x − dx))/2` is the linearised stress exactly;
+    /// through the geometric part's linearity in `S` that is the expected Hessian. (Every stress
+    /// here is tensile, so the floor on compression is inactive.)
+    #[test]
+    fn the_carried_stress_is_the_one_linearised_in_the_green_strain() {
+        let rest = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        let m = Membrane::new(&[[0, 1, 2]], &rest, 1e4, 0.3, 1e-3).unwrap();
+        // Stretched both ways and sheared: all three stress components, tensile (so the floor
+        // on compression, tested below, stays out of the way).
+        let x = [0.0, 0.0, 0.0, 1.2, 0.1, 0.0, 0.15, 1.1, 0.05];
+        m.carry_forces(true);
+        assert_lower(&hessian(&m, &x), &hessian(&m.clone(), &x));
+        // A step turning the triangle out of its plane and stretching it.
+        let dx = [0.0, 0.0, 0.0, 0.05, -0.1, 0.3, -0.1, 0.2, 0.25];
+        m.advance_forces(&x, &dx, 1.0);
+        let (plus, minus) = (add(&x, &dx, 1.0), add(&x, &dx, -1.0));
+        let linearised = add(
+            &stress_part(&m.clone(), &x),
+            &add(
+                &stress_part(&m.clone(), &plus),
+                &stress_part(&m.clone(), &minus),
+                -1.0,
+            ),
+            0.5,
+        );
+        assert_lower(
+            &hessian(&m, &plus),
+            &add(&strain_part(&m, &plus), &linearised, 1.0),
+        );
+        // The primal stress of the turned triangle differs: the straight step's stretch.
+        let primal = stress_part(&m.clone(), &plus);
+        let gap = primal
+            .iter()
+            .zip(&linearised)
+            .fold(0.0f64, |s, (a, b)| s.max((a - b).abs()));
+        assert!(gap > 1e-3 * primal.iter().fold(0.0f64, |s, v| s.max(v.abs())));
+        // Half a step onwards: half way from the carried stress to the linearised one there.
+        let dy = [0.0, 0.0, 0.0, -0.02, 0.05, -0.1, 0.03, 0.0, 0.1];
+        m.advance_forces(&plus, &dy, 0.5);
+        let there = add(
+            &stress_part(&m.clone(), &plus),
+            &add(
+                &stress_part(&m.clone(), &add(&plus, &dy, 1.0)),
+                &stress_part(&m.clone(), &add(&plus, &dy, -1.0)),
+                -1.0,
+            ),
+            0.5,
+        );
+        let moved = add(&plus, &dy, 0.5);
+        let blended = add(&linearised, &add(&there, &linearised, -1.0), 0.5);
+        assert_lower(
+            &hessian(&m, &moved),
+            &add(&strain_part(&m, &moved), &blended, 1.0),
+        );
+        // A release keeps a membrane's stress; switching the formulation off drops it.
+        m.release_forces();
+        assert_lower(
+            &hessian(&m, &moved),
+            &add(&strain_part(&m, &moved), &blended, 1.0),
+        );
+        m.carry_forces(false);
+        assert_lower(&hessian(&m, &moved), &hessian(&m.clone(), &moved));
+    }
+
+    /// A carried compression deeper than the primal stress's is floored at it: an isotropic
+    /// shrink by 10 % linearises to the compression of a 10 % strain, deeper than the primal
+    /// 9.5 % Green strain of the shrunk triangle, so the mixed Hessian there is the exact one;
+    /// at a stretched shape (primal tension) the same carried compression is floored at zero,
+    /// leaving the strain part alone.
+    #[test]
+    fn a_carried_compression_is_no_deeper_than_the_primal_one() {
+        let rest = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        let m = Membrane::new(&[[0, 1, 2]], &rest, 1e4, 0.3, 1e-3).unwrap();
+        m.carry_forces(true);
+        let shrink: Vec<f64> = rest.iter().map(|v| -0.1 * v).collect();
+        m.advance_forces(&rest, &shrink, 1.0);
+        let shrunk = add(&rest, &shrink, 1.0);
+        assert_lower(&hessian(&m, &shrunk), &hessian(&m.clone(), &shrunk));
+        let stretched: Vec<f64> = rest.iter().map(|v| 1.1 * v).collect();
+        assert_lower(&hessian(&m, &stretched), &strain_part(&m, &stretched));
+        // Unfloored, the carried compression would soften the shrunk triangle below the
+        // exact Hessian: the test above can tell the two apart.
+        let exact = hessian(&m.clone(), &shrunk);
+        let strain = strain_part(&m, &shrunk);
+        assert!((0..81).any(|i| (exact[i] - strain[i]).abs() > 1e-6 * strain[i].abs().max(1.0)));
     }
 }

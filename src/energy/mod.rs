@@ -229,10 +229,20 @@ pub trait Energy: Send + Sync {
 
     /// The mixed formulation (`[solver] tension = "mixed"`): whether the term's Hessian takes
     /// its geometric part from element forces carried across Newton iterations (and from step
-    /// to step) instead of the forces at `x`; see [`Springs`] for the one term that has it.
+    /// to step) instead of the forces at `x`; [`Springs`] (tensions) and [`Membrane`] (stresses)
+    /// have it.
     /// The simulation calls this at the start of every step; `false` drops what was carried.
     /// The energy and its gradient never depend on it. Default: no mixed form, nothing to do.
     fn carry_forces(&self, _on: bool) {}
+
+    /// Called once in a step still unconverged after a few mixed iterations (see
+    /// `MIXED_ITERATIONS` in the solver): a term whose carried forces mislead a buckling step
+    /// drops them for the rest of it, taking the primal forces' directions. [`Springs`] do: a
+    /// compressed spring bent out of line is relieved, which only its primal tension knows. A
+    /// [`Membrane`] keeps its stress: a stiff membrane's primal stress along a turning step is
+    /// the spurious stretch the mixed form exists to avoid, and its bending resists the
+    /// buckling. Default: nothing.
+    fn release_forces(&self) {}
 
     /// After each accepted Newton iterate `x + α dx` (full DOFs, `x` the previous iterate):
     /// carried forces move to their values linearised along `dx`. Called only under the
@@ -433,6 +443,12 @@ impl Energy for EnergySet {
     fn carry_forces(&self, on: bool) {
         for t in &self.terms {
             t.carry_forces(on);
+        }
+    }
+
+    fn release_forces(&self) {
+        for t in &self.terms {
+            t.release_forces();
         }
     }
 

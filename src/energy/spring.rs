@@ -211,6 +211,10 @@ impl Energy for Springs {
         self.tension.set(on);
     }
 
+    fn release_forces(&self) {
+        self.tension.set(false);
+    }
+
     /// `σ ← (1 − α) σ + α k (ℓ − L + u·(dx_a − dx_b))`, the tension linearised along the step;
     /// the first call of a simulation seeds `σ = k (ℓ − L)` at `x` before moving it.
     fn advance_forces(&self, x: &[f64], dx: &[f64], alpha: f64) {

@@ -195,23 +195,28 @@ impl Preconditioner {
     }
 }
 
-/// Which tension the springs' geometric stiffness uses (the formulation of the Newton system).
+/// Which element forces the geometric stiffness of springs and membranes uses (the
+/// formulation of the Newton system).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Tension {
-    /// `k (ℓ(x) − L)` at the iterate: Newton's method on `g` itself.
+    /// The forces at the iterate, `k (ℓ(x) − L)` and `S(x)`: Newton's method on `g` itself.
     Primal,
-    /// The mixed formulation: each spring's tension is an unknown of its own, eliminated from
-    /// the Newton system, so its geometric stiffness `σ/ℓ (I − u uᵀ)` uses the tension `σ`
-    /// carried from the last iterate — moved to its linearised value `k (ℓ − L + u·dx)` along
+    /// The mixed formulation: each spring's tension and each membrane triangle's stress is an
+    /// unknown of its own, eliminated from the Newton system, so the geometric stiffness
+    /// (`σ/ℓ (I − u uᵀ)` of a spring, `δF S` of a triangle) uses the force carried from the
+    /// last iterate — moved to its linearised value (`k (ℓ − L + u·dx)`, `S(G + δG)`) along
     /// each accepted step — and, from the second step on, from the last step's converged
-    /// tension. `g`, its gradient, the line search and the converged step are the primal
-    /// ones; near the solution `σ → k (ℓ − L)` and the convergence is Newton's. Where a step
-    /// turns stiff springs, the primal tension counts the straight step's spurious stretch
-    /// `O(‖dx‖²/ℓ)` times `k`; the carried one does not. A step unconverged after 8 iterations
-    /// (buckling, where bending a compressed spring out of line relieves it, as only the
-    /// primal tension knows) takes primal directions for the rest. The default: by issue 10's
-    /// rule the least total time on its scenes, every stability verdict kept (measured
-    /// 2026-12-17; see the README).
+    /// force. `g`, its gradient, the line search and the converged step are the primal ones;
+    /// near the solution the carried forces tend to the primal ones and the convergence is
+    /// Newton's. Where a step turns stiff springs or triangles, the primal force counts the
+    /// straight step's spurious stretch `O(‖dx‖²/ℓ)` times the stiffness; the carried one does
+    /// not. Springs of a step still unconverged after 8 iterations (buckling, where bending a
+    /// compressed spring out of line relieves it, as only the primal tension knows) take the
+    /// primal tension for the rest; membranes keep their stress (on `stiff-cloth-1000` a
+    /// switch to the primal stress after 8 or 16 iterations leaves steps unconverged). The
+    /// default: by issue 10's rule the least total time on its scenes, every stability
+    /// verdict kept, and the only formulation under which the defaults converge on
+    /// `stiff-cloth-1000` (measured 2026-12-17; see the README).
     #[default]
     Mixed,
 }

@@ -436,10 +436,11 @@ const STALL_FACTOR: usize = 4;
 /// units of the tolerance).
 const PROGRESSIVE_NEAR: f64 = 100.0;
 
-/// `tension = "mixed"`: Newton iterations of a step that use the carried tension; a step still
-/// unconverged after them takes the primal tension's directions for the rest. Such a step is
-/// buckling, where a compressed spring bent out of line relieves its compression — which the
-/// primal tension of the bent spring knows and the linearised one does not. Measured
+/// `tension = "mixed"`: Newton iterations of a step that use the springs' carried tension; a
+/// step still unconverged after them releases it ([`crate::energy::Energy::release_forces`])
+/// and takes the primal tension's directions for the rest (membranes keep their stress). Such
+/// a step is buckling, where a compressed spring bent out of line relieves its compression —
+/// which the primal tension of the bent spring knows and the linearised one does not. Measured
 /// 2026-12-17 on the benchmark cloth: carried throughout, step 30 at N = 81 reaches the cap of
 /// 100 (the primal tension from the same state: 47 iterations); dropped after 4 iterations
 /// it still does, after 8 it converges in 63, after 16 in 74.
@@ -472,8 +473,10 @@ pub struct Newton<'c> {
     handover_after: usize,
     /// the smallest `‖∇g‖∞` since the hand-over, and the iteration it was reached at
     handover_best: (f64, usize),
-    /// `tension = "mixed"` and fewer than [`MIXED_ITERATIONS`] iterations so far
+    /// `tension = "mixed"`: carried forces move along each accepted step
     carrying: bool,
+    /// whether the terms were told to release their forces ([`MIXED_ITERATIONS`] reached)
+    released: bool,
 }
 
 /// Where a step of `adaptive` with `trust_region_after` stands.
@@ -490,6 +493,43 @@ enum Handover {
 }
 
 impl<'c> Newton<'c> {
+    /// The subspace improvement `p` of the shifted direction `d`
+    /// ([`NewtonCache::subspace_direction`]) unless its full feasible step (`min(1, CCD
+    /// bound)`) fails to decrease `g` where `d`'s does; with the chosen direction's CCD bound.
+    /// The improvement minimises the unshifted quadratic model, which on a stiff membrane
+    /// turned by the step promises a decrease its stretch takes back: there `p` is 5–30× longer
+    /// than `d` and `g(y + p)` above `g(y)` (measured on `stiff-cloth-1000`, step 1) while `d`
+    /// decreases it. Where both decrease, `p` is kept even if `d`'s full step is lower: on the
+    /// buckling spring cloth the line search along `p` goes further (taking the lower of the
+    /// two there left a step of the benchmark cloth at N = 81 at the cap). One or two
+    /// evaluations of `g` (counted as line-search evaluations), against a factorisation.
+    fn guarded(
+        &mut self,
+        ip: &IncrementalPotential,
+        y: &DVector<f64>,
+        cost: f64,
+        d: DVector<f64>,
+        p: DVector<f64>,
+    ) -> (DVector<f64>, f64) {
+        let mut feasible = |v: &DVector<f64>| {
+            let fraction = ip.max_step_fraction(y.as_slice(), v.as_slice());
+            let alpha = fraction.min(1.0);
+            self.stats.ls_evaluations += 1;
+            let decreases = alpha > 0.0 && ip.value((y + v * alpha).as_slice()) < cost;
+            (fraction, decreases)
+        };
+        let (fp, p_decreases) = feasible(&p);
+        if p_decreases {
+            return (p, fp);
+        }
+        let (fd, d_decreases) = feasible(&d);
+        if d_decreases {
+            (d, fd)
+        } else {
+            (p, fp)
+        }
+    }
+
     /// A Newton solve for one step of size `h` (s) whose unknown maps onto `xⁿ⁺¹` with factor
     /// `position_scale` (1/γ).
     pub fn new(
@@ -514,6 +554,7 @@ impl<'c> Newton<'c> {
             handover_after: settings.handover_after(),
             handover_best: (f64::INFINITY, 0),
             carrying: settings.tension == super::Tension::Mixed,
+            released: false,
             outcome: None,
             start: Instant::now(),
             previous_step: None,
@@ -753,9 +794,17 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             }
         };
         self.stats.newton_iterations += 1;
-        let d = self
+        let improved = self
             .cache
-            .subspace_direction(&grad, d, self.previous_step.as_ref());
+            .subspace_direction(&grad, d.clone(), self.previous_step.as_ref());
+        let t = Instant::now();
+        let (d, fraction) = if improved == d {
+            let fraction = ip.max_step_fraction(y.as_slice(), d.as_slice());
+            (d, fraction)
+        } else {
+            self.guarded(ip, &y, cost, d, improved)
+        };
+        self.stats.timings.line_search += t.elapsed();
 
         let dnorm = d.amax();
         let residual = dnorm * self.position_scale / self.h;
@@ -772,7 +821,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         }
 
         let t = Instant::now();
-        let mut alpha_max = ip.max_step_fraction(y.as_slice(), d.as_slice()).min(1.0);
+        let mut alpha_max = fraction.min(1.0);
         if let Some(cap) = self.settings.max_step {
             if dnorm > 0.0 {
                 alpha_max = alpha_max.min(cap / dnorm);
@@ -838,9 +887,12 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 {
                     self.cache.exact_failed = false;
                 }
-                if self.carrying && self.stats.newton_iterations >= MIXED_ITERATIONS {
-                    self.carrying = false;
-                    ip.energy().carry_forces(false);
+                if self.carrying
+                    && !self.released
+                    && self.stats.newton_iterations >= MIXED_ITERATIONS
+                {
+                    self.released = true;
+                    ip.energy().release_forces();
                 }
                 if self.carrying {
                     ip.with_full_step(y.as_slice(), d.as_slice(), |x, dx| {
