@@ -406,14 +406,7 @@ mod tests {
 
     /// The exact Hessian at `x`, dense and row-major (lower triangle filled).
     fn hessian(m: &Membrane, x: &[f64]) -> Vec<f64> {
-        let identity = HessianTriplets::identity_map(x.len());
-        let mut h = vec![0.0; x.len() * x.len()];
-        m.add_hessian(
-            x,
-            HessianMode::Exact,
-            &mut HessianTriplets::dense(&identity, &mut h),
-        );
-        h
+        super::super::dense_exact_hessian(m, x)
     }
 
     /// The one element's strain part `A h Bᵀ (F δS) B` at `x`, row-major.

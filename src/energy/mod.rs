@@ -462,3 +462,17 @@ impl Energy for EnergySet {
         self.terms.iter().find_map(|t| t.failure())
     }
 }
+
+/// The exact Hessian of `term` at `x`, dense and row-major (lower triangle filled), for the
+/// terms' unit tests.
+#[cfg(test)]
+pub(crate) fn dense_exact_hessian(term: &dyn Energy, x: &[f64]) -> Vec<f64> {
+    let identity = HessianTriplets::identity_map(x.len());
+    let mut h = vec![0.0; x.len() * x.len()];
+    term.add_hessian(
+        x,
+        HessianMode::Exact,
+        &mut HessianTriplets::dense(&identity, &mut h),
+    );
+    h
+}

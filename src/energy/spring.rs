@@ -269,14 +269,7 @@ mod tests {
 
     /// The exact Hessian at `x`, dense and row-major (lower triangle filled).
     fn hessian(s: &Springs, x: &[f64]) -> Vec<f64> {
-        let identity = HessianTriplets::identity_map(x.len());
-        let mut h = vec![0.0; x.len() * x.len()];
-        s.add_hessian(
-            x,
-            HessianMode::Exact,
-            &mut HessianTriplets::dense(&identity, &mut h),
-        );
-        h
+        super::super::dense_exact_hessian(s, x)
     }
 
     /// The spring's node-0 block `k [u uᵀ + c (I − u uᵀ)]` at `x` against `h`, lower triangle.
