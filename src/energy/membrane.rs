@@ -216,10 +216,25 @@ impl Membrane {
         ds * e.dm_inv
     }
 
+    /// The Green strain `G = ½(FᵀF − I)` and the stress `S = 2μG + λ tr(G) I` at `F`.
     fn stress(&self, f: &Matrix3x2) -> (Matrix2<f64>, Matrix2<f64>) {
         let g = (f.transpose() * f - Matrix2::identity()) * 0.5;
-        let s = g * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * g.trace());
-        (g, s)
+        (g, self.constitutive(&g))
+    }
+
+    /// `2μG + λ tr(G) I`: the stress of a Green strain, or its change for a strain change.
+    fn constitutive(&self, g: &Matrix2<f64>) -> Matrix2<f64> {
+        g * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * g.trace())
+    }
+
+    /// `δG = ½(δFᵀF + FᵀδF)`, the Green strain's change to first order in `δF`.
+    fn strain_change(f: &Matrix3x2, df: &Matrix3x2) -> Matrix2<f64> {
+        (df.transpose() * f + f.transpose() * df) * 0.5
+    }
+
+    /// A symmetric stress as the three values carried per element: `S₀₀, S₀₁, S₁₁`.
+    fn packed(s: &Matrix2<f64>) -> [f64; 3] {
+        [s[(0, 0)], s[(0, 1)], s[(1, 1)]]
     }
 
     /// A carried stress `S` with its compression floored at the primal stress's: each
@@ -230,9 +245,8 @@ impl Membrane {
     /// (`tablecloth`, 2026-12-17: 9.2 against 8.1 factorisations per step unfloored, 8.0
     /// floored; `shell-sphere` 13.2, 12.4, primal 11.8). Tension is left alone: the spurious
     /// stretch the mixed form removes is tensile. Near the solution the carried stress is
-    /// the primal one and the floor is inactive.
-    fn floored(&self, e: &Element, x: &[f64], carried: Matrix2<f64>) -> Matrix2<f64> {
-        let primal = self.stress(&self.deformation(e, x)).1;
+    /// the primal one and the floor is inactive. `primal` is `S(x)`.
+    fn floored(carried: Matrix2<f64>, primal: &Matrix2<f64>) -> Matrix2<f64> {
         let floor = primal.symmetric_eigenvalues().min().min(0.0);
         let eigen = carried.symmetric_eigen();
         if eigen.eigenvalues.min() >= floor {
@@ -242,20 +256,17 @@ impl Membrane {
         eigen.eigenvectors * Matrix2::from_diagonal(&raised) * eigen.eigenvectors.transpose()
     }
 
-    /// The element Hessian `A h Bᵀ K B` at `x`, with `B = ∂F/∂x` and `K` applying to each basis
-    /// direction `δF`: `δP = F δS` (the strain part) plus `δF S` (the stress, or geometric,
-    /// part), where `δS = 2μ δG + λ tr(δG) I`, `δG = ½(δFᵀF + FᵀδF)`. `stress` gives `S`:
-    /// `None` for `S(F)` at `x` (the exact Hessian), a carried stress for the mixed form, zero
-    /// for the strain part alone.
-    fn element_hessian(&self, e: &Element, x: &[f64], stress: Option<Matrix2<f64>>) -> Matrix9 {
-        let f = self.deformation(e, x);
-        let s = stress.unwrap_or_else(|| self.stress(&f).1);
+    /// The element Hessian `A h Bᵀ K B` at deformation `f`, with `B = ∂F/∂x` and `K` applying
+    /// to each basis direction `δF`: `δP = F δS` (the strain part) plus `δF S` (the stress, or
+    /// geometric, part), where `δS = 2μ δG + λ tr(δG) I`, `δG = ½(δFᵀF + FᵀδF)`. `s` is `S`:
+    /// `S(F)` for the exact Hessian, a carried stress for the mixed form, zero for the strain
+    /// part alone.
+    fn element_hessian(&self, e: &Element, f: &Matrix3x2, s: &Matrix2<f64>) -> Matrix9 {
         let mut kf = Matrix6::zeros();
         for col in 0..6 {
             let mut df = Matrix3x2::zeros();
             df[(col % 3, col / 3)] = 1.0;
-            let dg = (df.transpose() * f + f.transpose() * df) * 0.5;
-            let ds = dg * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * dg.trace());
+            let ds = self.constitutive(&Self::strain_change(f, &df));
             let dp = df * s + f * ds;
             for j in 0..2 {
                 for i in 0..3 {
@@ -276,7 +287,7 @@ impl Membrane {
         self.elements
             .iter()
             .map(|e| {
-                let k = self.element_hessian(e, x, Some(Matrix2::zeros()));
+                let k = self.element_hessian(e, &self.deformation(e, x), &Matrix2::zeros());
                 (e.nodes, (k + k.transpose()) * 0.5)
             })
             .collect()
@@ -357,19 +368,13 @@ impl Energy for Membrane {
             carried.values = self
                 .elements
                 .iter()
-                .flat_map(|e| {
-                    let s = self.stress(&self.deformation(e, x)).1;
-                    [s[(0, 0)], s[(0, 1)], s[(1, 1)]]
-                })
+                .flat_map(|e| Self::packed(&self.stress(&self.deformation(e, x)).1))
                 .collect();
         }
         for (sigma, e) in carried.values.chunks_exact_mut(3).zip(&self.elements) {
             let f = self.deformation(e, x);
-            let df = self.deformation(e, dx);
-            let g = (f.transpose() * f - Matrix2::identity()) * 0.5
-                + (df.transpose() * f + f.transpose() * df) * 0.5;
-            let s = g * (2.0 * self.mu) + Matrix2::identity() * (self.lambda * g.trace());
-            for (value, linearised) in sigma.iter_mut().zip([s[(0, 0)], s[(0, 1)], s[(1, 1)]]) {
+            let g = self.stress(&f).0 + Self::strain_change(&f, &self.deformation(e, dx));
+            for (value, linearised) in sigma.iter_mut().zip(Self::packed(&self.constitutive(&g))) {
                 *value = (1.0 - alpha) * *value + alpha * linearised;
             }
         }
@@ -380,11 +385,16 @@ impl Energy for Membrane {
         let stresses = (carried.on && carried.values.len() == 3 * self.elements.len())
             .then_some(carried.values.as_slice());
         for (i, e) in self.elements.iter().enumerate() {
-            let stress = stresses.map(|s| {
-                let s = &s[3 * i..3 * i + 3];
-                self.floored(e, x, Matrix2::new(s[0], s[1], s[1], s[2]))
-            });
-            let mut h = self.element_hessian(e, x, stress);
+            let f = self.deformation(e, x);
+            let primal = self.stress(&f).1;
+            let s = match stresses {
+                Some(s) => {
+                    let s = &s[3 * i..3 * i + 3];
+                    Self::floored(Matrix2::new(s[0], s[1], s[1], s[2]), &primal)
+                }
+                None => primal,
+            };
+            let mut h = self.element_hessian(e, &f, &s);
             if mode.filters() {
                 h = (h + h.transpose()) * 0.5;
                 super::psd::filter_translation_free(&mut h, mode);
