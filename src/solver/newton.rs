@@ -355,9 +355,9 @@ impl NewtonCache {
 
     /// Improves a direction `d` from a shifted solve `(H + μM) d = −∇g` by minimising the
     /// quadratic model `∇gᵀp + ½ pᵀHp` of the unshifted Hessian over `p ∈ span{d, s}`, `s` the
-    /// previous iteration's step (or over `p = αd` without one). Returns `d` unchanged when
-    /// the direction was not shifted (then `d` is the model's minimiser already) or the model
-    /// is not convex on the subspace.
+    /// previous iteration's step (or over `p = αd` without one). `None` (keep `d`) when the
+    /// direction was not shifted (then `d` is the model's minimiser already), the model is not
+    /// convex on the subspace, or its minimiser along `d` is `d` itself or shorter.
     ///
     /// Why: a shift damps the Newton step most along the flattest modes, which on nearly
     /// singular minima (buckled cloth) are exactly the ones left to converge; every iteration
@@ -367,16 +367,14 @@ impl NewtonCache {
     pub(crate) fn subspace_direction(
         &self,
         grad: &DVector<f64>,
-        d: DVector<f64>,
+        d: &DVector<f64>,
         previous: Option<&DVector<f64>>,
-    ) -> DVector<f64> {
+    ) -> Option<DVector<f64>> {
         if !self.shifted {
-            return d;
+            return None;
         }
-        let Some(hd) = self.hessian_times(&d) else {
-            return d;
-        };
-        let (dhd, gd) = (d.dot(&hd), grad.dot(&d));
+        let hd = self.hessian_times(d)?;
+        let (dhd, gd) = (d.dot(&hd), grad.dot(d));
         if let Some(s) = previous.filter(|s| s.len() == d.len()) {
             if let Some(hs) = self.hessian_times(s) {
                 let (shs, dhs, gs) = (s.dot(&hs), d.dot(&hs), grad.dot(s));
@@ -385,18 +383,15 @@ impl NewtonCache {
                 if dhd > 0.0 && det > 1e-12 * dhd * shs {
                     let a = (-gd * shs + gs * dhs) / det;
                     let b = (-gs * dhd + gd * dhs) / det;
-                    let p = &d * a + s * b;
+                    let p = d * a + s * b;
                     if grad.dot(&p) < 0.0 && p.iter().all(|v| v.is_finite()) {
-                        return p;
+                        return Some(p);
                     }
                 }
             }
         }
-        if dhd > 0.0 && gd < 0.0 {
-            let alpha = (-gd / dhd).clamp(1.0, MAX_STRETCH);
-            return d * alpha;
-        }
-        d
+        let alpha = (-gd / dhd).min(MAX_STRETCH);
+        (dhd > 0.0 && gd < 0.0 && alpha > 1.0).then(|| d * alpha)
     }
 
     /// [`NewtonCache::regularised_direction`] up to the largest μ, then the mass-scaled
@@ -796,13 +791,14 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         self.stats.newton_iterations += 1;
         let improved = self
             .cache
-            .subspace_direction(&grad, d.clone(), self.previous_step.as_ref());
+            .subspace_direction(&grad, &d, self.previous_step.as_ref());
         let t = Instant::now();
-        let (d, fraction) = if improved == d {
-            let fraction = ip.max_step_fraction(y.as_slice(), d.as_slice());
-            (d, fraction)
-        } else {
-            self.guarded(ip, &y, cost, d, improved)
+        let (d, fraction) = match improved {
+            Some(p) => self.guarded(ip, &y, cost, d, p),
+            None => {
+                let fraction = ip.max_step_fraction(y.as_slice(), d.as_slice());
+                (d, fraction)
+            }
         };
         self.stats.timings.line_search += t.elapsed();
 
@@ -997,7 +993,7 @@ mod tests {
             (shifted.try_inverse().unwrap() * -nalgebra::Vector3::new(1.0, -2.0, 0.3)).as_slice(),
         );
         let s = DVector::from_vec(vec![0.1, 0.2, -0.7]);
-        let p = cache.subspace_direction(&g, d.clone(), Some(&s));
+        let p = cache.subspace_direction(&g, &d, Some(&s)).unwrap();
         // Stationary on span{d, s}: the model gradient g + A p is orthogonal to both.
         let r = &g + av(&p);
         assert!(r.dot(&d).abs() < 1e-12 && r.dot(&s).abs() < 1e-12, "{r}");
@@ -1005,7 +1001,7 @@ mod tests {
         let model = |p: &DVector<f64>| g.dot(p) + 0.5 * p.dot(&av(p));
         assert!(model(&p) < model(&d));
         // Without a previous step: the exact line minimiser along d, α = −gᵀd / dᵀAd > 1.
-        let q = cache.subspace_direction(&g, d.clone(), None);
+        let q = cache.subspace_direction(&g, &d, None).unwrap();
         let alpha = -g.dot(&d) / d.dot(&av(&d));
         assert!(alpha > 1.0 && (&q - &d * alpha).amax() < 1e-14);
         // An unshifted direction is left alone.
@@ -1013,6 +1009,6 @@ mod tests {
             shifted: false,
             ..cache_with(a)
         };
-        assert_eq!(plain.subspace_direction(&g, d.clone(), Some(&s)), d);
+        assert_eq!(plain.subspace_direction(&g, &d, Some(&s)), None);
     }
 }
