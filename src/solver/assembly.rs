@@ -80,9 +80,11 @@ impl HessianPattern {
             diagonal: Vec::new(),
         };
         let diagonal: Vec<u32> = (0..n as u32).collect();
-        // Every key is present by construction.
-        pattern.diagonal = pattern.slots_of(&diagonal, &diagonal).unwrap_or_default();
-        pattern.slots = pattern.slots_of(rows, cols).unwrap_or_default();
+        // Every key is in the structure built from them, so neither lookup can fail; an empty
+        // slot list would assemble nothing without a word.
+        const BUILT: &str = "a pattern holds the entries it was built from";
+        pattern.diagonal = pattern.slots_of(&diagonal, &diagonal).expect(BUILT);
+        pattern.slots = pattern.slots_of(rows, cols).expect(BUILT);
         pattern
     }
 
