@@ -1,7 +1,10 @@
 //! Where a step's Newton iterations go: every iteration of the chosen steps of a scene, with
 //! `‖∇g‖∞`, the step residual `‖Δx‖∞/h` (the convergence test), the accepted step length α,
-//! the decrease of `g`, the numeric factorisations it spent (failed ones included) and the
-//! relative shift μ of the matrix its direction was solved with.
+//! the decrease of `g`, the numeric factorisations it spent (failed ones included), the
+//! relative shift μ of the matrix its direction was solved with, the step bound (the longest α
+//! the line search could try: below 1 when a barrier's collision check cut the step), and for
+//! a trust-region direction its inner CG iterations, how the solve ended (`conv`erged inside,
+//! `bound`ary, `neg`ative curvature, `cap`ped) and the radius.
 //!
 //!     cargo run --release --example newton_trace -- [SCENE [RESOLUTION [STEPS [HESSIAN]]]]
 //!
@@ -20,6 +23,7 @@
 //! quadratic end game.
 
 use optistep::scene::{Scene, SolverKeys};
+use optistep::solver::krylov::Exit;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -87,8 +91,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.status.name()
         );
         println!(
-            "{:>4} {:>10} {:>10} {:>9} {:>10} {:>6} {:>8}",
-            "it", "|grad g|", "residual", "alpha", "decrease", "fact", "mu"
+            "{:>4} {:>10} {:>10} {:>9} {:>10} {:>6} {:>8} {:>9} {:>6} {:>6} {:>9}",
+            "it",
+            "|grad g|",
+            "residual",
+            "alpha",
+            "decrease",
+            "fact",
+            "mu",
+            "bound",
+            "inner",
+            "exit",
+            "radius"
         );
         let mut before = f64::NAN;
         for (k, r) in s.history.iter().enumerate() {
@@ -98,15 +112,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 format!("{:.3e}", before - r.energy)
             };
+            let (exit, radius) = match r.trust_region {
+                Some((exit, radius)) => {
+                    let name = match exit {
+                        Exit::Converged => "conv",
+                        Exit::Boundary => "bound",
+                        Exit::NegativeCurvature => "neg",
+                        Exit::Capped => "cap",
+                    };
+                    (name, format!("{radius:.3e}"))
+                }
+                None => ("-", "-".to_string()),
+            };
             println!(
-                "{:>4} {:>10.3e} {:>10.3e} {:>9.3e} {:>10} {:>6} {:>8.1e}",
+                "{:>4} {:>10.3e} {:>10.3e} {:>9.3e} {:>10} {:>6} {:>8.1e} {:>9.3e} {:>6} {:>6} {:>9}",
                 k + 1,
                 r.gradient_norm,
                 r.step_residual,
                 r.step_length,
                 decrease,
                 r.factorizations,
-                r.shift
+                r.shift,
+                r.step_bound,
+                r.inner_iterations,
+                exit,
+                radius
             );
             before = r.energy;
         }

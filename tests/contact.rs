@@ -432,3 +432,48 @@ fn contact_needs_a_rule_that_solves_for_the_end_positions() {
         assert!(e < bound * e0, "{method}: {e} J left of {e0} J");
     }
 }
+
+/// A node 0.2 m above the ground at 30 m/s would cross it within one step of 0.01 s: the
+/// barrier's collision check must cut that step's first direction short, and its record says by
+/// how much (`step_bound < 1`, the accepted length within it); once the node rests on the
+/// ground, nothing cuts the steps any more.
+#[test]
+fn a_collision_check_that_cuts_a_step_is_recorded_as_its_bound() {
+    let mut scene = Scene::parse(
+        r#"
+[integrator]
+dt = 0.01
+steps = 30
+[solver]
+tolerance = 1e-6
+[[nodes]]
+position = [0.0, 0.2, 0.0]
+velocity = [0.0, -30.0, 0.0]
+mass = 0.01
+[[colliders]]
+kind = "plane"
+point = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+"#,
+    )
+    .unwrap();
+    scene.solver.record_history = true;
+    let mut sim = scene.simulation().unwrap();
+    let mut steps = Vec::new();
+    for _ in 0..scene.steps {
+        steps.push(sim.step().unwrap());
+    }
+    for s in &steps {
+        for r in &s.history {
+            assert!(r.step_bound > 0.0 && r.step_bound <= 1.0, "step {}", s.step);
+            assert!(r.step_length <= r.step_bound, "step {}", s.step);
+        }
+    }
+    // The line search tries the bound first, and moving that far down decreases `g`.
+    let first = steps[0].history[0];
+    assert!(first.step_bound < 1.0, "{first:?}");
+    assert_eq!(first.step_length, first.step_bound);
+    assert!(sim.system().positions[1] > 0.0);
+    let last = &steps[steps.len() - 1].history;
+    assert!(last.iter().all(|r| r.step_bound == 1.0), "{last:?}");
+}

@@ -572,8 +572,11 @@ fn a_failing_term_stops_the_step_with_its_message_and_the_state_intact() {
 }
 
 /// The per-iteration history accounts for the whole step: one record per Newton iteration, and
-/// its factorisations (failed ones included) sum to the step's count. On the buckling cloth some
-/// iterations retry with a shift, and their records say so.
+/// its factorisations (failed ones included) and inner iterations sum to the step's counts. On
+/// the buckling cloth some iterations retry with a shift, and some steps run long enough to be
+/// handed to the trust region: exactly those records carry its exit and radius and all of the
+/// inner iterations. Nothing bounds a step here (no barrier, no `max_step`): every step bound
+/// is 1 and no accepted length exceeds it.
 #[test]
 fn the_iteration_history_accounts_for_every_factorisation() {
     let (stats, _) = bench_cloth_run(32, 10, |_| {});
@@ -581,11 +584,23 @@ fn the_iteration_history_accounts_for_every_factorisation() {
         assert_eq!(s.history.len(), s.newton_iterations, "step {}", s.step);
         let recorded: usize = s.history.iter().map(|r| r.factorizations).sum();
         assert_eq!(recorded, s.numeric_factorizations, "step {}", s.step);
+        let inner: usize = s.history.iter().map(|r| r.inner_iterations).sum();
+        assert_eq!(inner, s.inner_iterations, "step {}", s.step);
         assert!(s.history.iter().all(|r| r.shift >= 0.0));
+        for r in &s.history {
+            assert_eq!(r.step_bound, 1.0, "step {}", s.step);
+            assert!(r.step_length > 0.0 && r.step_length <= r.step_bound);
+            assert_eq!(r.trust_region.is_some(), r.inner_iterations > 0);
+            if let Some((_, radius)) = r.trust_region {
+                // Infinite only before the simulation's first region is sized.
+                assert!(radius > 0.0, "step {}", s.step);
+            }
+        }
     }
     let records = || stats.iter().flat_map(|s| &s.history);
     assert!(records().any(|r| r.factorizations > 1));
     assert!(records().any(|r| r.shift > 0.0));
+    assert!(records().any(|r| r.trust_region.is_some()));
 }
 
 /// `trust_region_after = K`: `adaptive` hands a step over to the trust region after K

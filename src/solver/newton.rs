@@ -707,6 +707,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             })?;
         let cost = state.get_cost();
         let factorizations_before = self.stats.numeric_factorizations;
+        let inner_before = self.stats.inner_iterations;
         let t = Instant::now();
         let grad = match self.gradient.take() {
             Some(g) => g,
@@ -857,6 +858,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         } else {
                             0.0
                         },
+                        step_bound: alpha_max,
+                        inner_iterations: self.stats.inner_iterations - inner_before,
+                        trust_region: trust.as_ref().map(|t| (t.step.exit, t.step.radius)),
                     });
                 }
                 if levenberg {

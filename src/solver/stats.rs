@@ -100,6 +100,18 @@ pub struct IterationRecord {
     /// relative shift `μ / max_i(H_ii/m_i)` of the matrix the direction was solved with
     /// (the `adaptive` and `exact` strategies' ladder; 0 when unshifted)
     pub shift: f64,
+    /// the longest step the line search could try, `min(1, α_CCD, max_step/‖d‖∞)`: below 1
+    /// when a barrier's continuous collision check (or `max_step`) cut the step short, so an
+    /// accepted `step_length` below it is the line search's backtracking
+    pub step_bound: f64,
+    /// inner (CG) iterations of this iteration's trust-region solve (0 for a factorised
+    /// direction)
+    pub inner_iterations: usize,
+    /// how this iteration's trust-region solve ended and the radius it had, in the
+    /// preconditioner's norm (`None` for a factorised direction; the radius is infinite for
+    /// a simulation's first region, before any step has sized it): a run of boundary exits at
+    /// a radius that halves and doubles is a step limited by how far its quadratic model holds
+    pub trust_region: Option<(super::krylov::Exit, f64)>,
 }
 
 /// Everything counted during one step.
