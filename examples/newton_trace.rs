@@ -3,8 +3,8 @@
 //! the decrease of `g`, the numeric factorisations it spent (failed ones included), the
 //! relative shift μ of the matrix its direction was solved with, the step bound (the longest α
 //! the line search could try: below 1 when a barrier's collision check cut the step), and for
-//! a trust-region direction its inner CG iterations, how the solve ended (`conv`erged inside,
-//! `bound`ary, `neg`ative curvature, `cap`ped) and the radius.
+//! a trust-region direction its inner CG iterations, how the solve ended (`converged` inside
+//! the region, on its `boundary`, along `negative-curvature`, `capped`) and the radius.
 //!
 //!     cargo run --release --example newton_trace -- [SCENE [RESOLUTION [STEPS [HESSIAN]]]]
 //!
@@ -23,7 +23,6 @@
 //! quadratic end game.
 
 use optistep::scene::{Scene, SolverKeys};
-use optistep::solver::krylov::Exit;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -91,7 +90,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.status.name()
         );
         println!(
-            "{:>4} {:>10} {:>10} {:>9} {:>10} {:>6} {:>8} {:>9} {:>6} {:>6} {:>9}",
+            "{:>4} {:>10} {:>10} {:>9} {:>10} {:>6} {:>8} {:>9} {:>6} {:>18} {:>9}",
             "it",
             "|grad g|",
             "residual",
@@ -113,19 +112,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 format!("{:.3e}", before - r.energy)
             };
             let (exit, radius) = match r.trust_region {
-                Some((exit, radius)) => {
-                    let name = match exit {
-                        Exit::Converged => "conv",
-                        Exit::Boundary => "bound",
-                        Exit::NegativeCurvature => "neg",
-                        Exit::Capped => "cap",
-                    };
-                    (name, format!("{radius:.3e}"))
-                }
+                Some((exit, radius)) => (exit.name(), format!("{radius:.3e}")),
                 None => ("-", "-".to_string()),
             };
             println!(
-                "{:>4} {:>10.3e} {:>10.3e} {:>9.3e} {:>10} {:>6} {:>8.1e} {:>9.3e} {:>6} {:>6} {:>9}",
+                "{:>4} {:>10.3e} {:>10.3e} {:>9.3e} {:>10} {:>6} {:>8.1e} {:>9.3e} {:>6} {:>18} {:>9}",
                 k + 1,
                 r.gradient_norm,
                 r.step_residual,

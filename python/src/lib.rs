@@ -1466,6 +1466,14 @@ fn line_search<'py>(
     let (mut istep, mut iter) = (Vec::new(), Vec::new());
     let (mut gn, mut sr, mut sl, mut en, mut el) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut ifact, mut shift, mut bound, mut inner, mut exit, mut radius) = (
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+    );
     let (mut sm, mut sls, mut sh, mut sstep) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut snewton, mut sfact, mut sevals, mut ssecs, mut scrit, mut sstatus) = (
         Vec::new(),
@@ -1489,6 +1497,12 @@ fn line_search<'py>(
                 sl.push(h.step_length);
                 en.push(h.energy);
                 el.push(t0 + h.elapsed);
+                ifact.push(h.factorizations as i64);
+                shift.push(h.shift);
+                bound.push(h.step_bound);
+                inner.push(h.inner_iterations as i64);
+                exit.push(h.trust_region.map_or("", |(e, _)| e.name()).to_string());
+                radius.push(h.trust_region.map_or(0.0, |(_, r)| r));
             }
             let secs = st.timings.total.as_secs_f64();
             t0 += secs;
@@ -1512,9 +1526,22 @@ fn line_search<'py>(
             ("step_length", sl),
             ("energy", en),
             ("elapsed_s", el),
+            ("shift", shift),
+            ("step_bound", bound),
+            ("radius", radius),
         ],
-        vec![("step", istep), ("iteration", iter)],
-        vec![("method", im), ("line_search", ils), ("hessian", ih)],
+        vec![
+            ("step", istep),
+            ("iteration", iter),
+            ("factorizations", ifact),
+            ("inner_iterations", inner),
+        ],
+        vec![
+            ("method", im),
+            ("line_search", ils),
+            ("hessian", ih),
+            ("trust_region_exit", exit),
+        ],
     )?;
     let per_step = table(
         py,

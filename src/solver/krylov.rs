@@ -26,6 +26,18 @@ pub enum Exit {
     Capped,
 }
 
+impl Exit {
+    /// The name written in tables: `converged`, `boundary`, `negative-curvature`, `capped`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Exit::Converged => "converged",
+            Exit::Boundary => "boundary",
+            Exit::NegativeCurvature => "negative-curvature",
+            Exit::Capped => "capped",
+        }
+    }
+}
+
 /// The outcome of [`steihaug`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step {

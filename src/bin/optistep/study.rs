@@ -556,6 +556,12 @@ fn line_search(c: &Common) -> Result<()> {
                             Num(h.step_length).to_string(),
                             Num(h.energy).to_string(),
                             Num(t0 + h.elapsed).to_string(),
+                            h.factorizations.to_string(),
+                            Num(h.shift).to_string(),
+                            Num(h.step_bound).to_string(),
+                            h.inner_iterations.to_string(),
+                            h.trust_region.map_or("", |(e, _)| e.name()).to_string(),
+                            Num(h.trust_region.map_or(0.0, |(_, r)| r)).to_string(),
                         ]);
                         pi.push((k as f64, h.step_residual));
                         pt.push((t0 + h.elapsed, h.step_residual));
@@ -590,7 +596,7 @@ fn line_search(c: &Common) -> Result<()> {
             by_time.push(panel("wall time (s, cumulative)", pt_series));
         }
     }
-    csv(&s.out.join("line_search.csv"), "method,line_search,hessian,step,iteration,gradient_norm,step_residual,step_length,energy,elapsed_s", &per_iter)?;
+    csv(&s.out.join("line_search.csv"), "method,line_search,hessian,step,iteration,gradient_norm,step_residual,step_length,energy,elapsed_s,factorizations,shift,step_bound,inner_iterations,trust_region_exit,radius", &per_iter)?;
     csv(
         &s.out.join("line_search_steps.csv"),
         "method,line_search,hessian,step,newton_iterations,factorizations,ls_evaluations,seconds,criterion,status",
