@@ -333,16 +333,9 @@ path = [[0.0, 0.0, 0.0, 0.0], [0.4, 0.0, 0.2, 0.0], [0.6, 0.0, 0.2, 0.0], [0.8, 
     );
 }
 
-/// A node hitting the ground at 30 m/s: with the impact rule (vertex masses given) the barrier
-/// is stiffened before the step so that its force at 0.1 d̂ stops the node's momentum within
-/// the step, and the node never comes much closer than 0.1 d̂. Without it the weight-scaled
-/// barrier is stiffened only within the step, each time the node passes 1e-2 d̂: it still
-/// never comes nearer than 1e-3 d̂ (before that rule, 1e-3·d̂ was where it came to), but comes
-/// nearer than with the impact rule.
-#[test]
-fn an_impact_is_absorbed_near_a_tenth_of_dhat() {
-    let scene = Scene::parse(
-        r#"
+/// A node 0.2 m above the ground falling at 30 m/s, steps of 0.01 s: it would cross the ground
+/// within its first step.
+const FALLING_NODE: &str = r#"
 [integrator]
 dt = 0.01
 steps = 30
@@ -356,9 +349,17 @@ mass = 0.01
 kind = "plane"
 point = [0.0, 0.0, 0.0]
 normal = [0.0, 1.0, 0.0]
-"#,
-    )
-    .unwrap();
+"#;
+
+/// A node hitting the ground at 30 m/s: with the impact rule (vertex masses given) the barrier
+/// is stiffened before the step so that its force at 0.1 d̂ stops the node's momentum within
+/// the step, and the node never comes much closer than 0.1 d̂. Without it the weight-scaled
+/// barrier is stiffened only within the step, each time the node passes 1e-2 d̂: it still
+/// never comes nearer than 1e-3 d̂ (before that rule, 1e-3·d̂ was where it came to), but comes
+/// nearer than with the impact rule.
+#[test]
+fn an_impact_is_absorbed_near_a_tenth_of_dhat() {
+    let scene = Scene::parse(FALLING_NODE).unwrap();
     let dhat = scene.contact.distance;
     let closest = |with_masses: bool| {
         let kappa = Contact::stiffness_rule(0.01, scene.gravity, dhat);
@@ -439,24 +440,7 @@ fn contact_needs_a_rule_that_solves_for_the_end_positions() {
 /// ground, nothing cuts the steps any more.
 #[test]
 fn a_collision_check_that_cuts_a_step_is_recorded_as_its_bound() {
-    let mut scene = Scene::parse(
-        r#"
-[integrator]
-dt = 0.01
-steps = 30
-[solver]
-tolerance = 1e-6
-[[nodes]]
-position = [0.0, 0.2, 0.0]
-velocity = [0.0, -30.0, 0.0]
-mass = 0.01
-[[colliders]]
-kind = "plane"
-point = [0.0, 0.0, 0.0]
-normal = [0.0, 1.0, 0.0]
-"#,
-    )
-    .unwrap();
+    let mut scene = Scene::parse(FALLING_NODE).unwrap();
     scene.solver.record_history = true;
     let mut sim = scene.simulation().unwrap();
     let mut steps = Vec::new();
