@@ -17,8 +17,12 @@
 //! Variants are `[solver]` settings written as `hessian[+key=value…]`, e.g.
 //! `adaptive`, `projected`, `levenberg-marquardt`, `trust-region+preconditioner=shifted`,
 //! `projected+filter=absolute`. Scenes are `bench-32`, `bench-64`, `bench-81`,
-//! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth`. Hours on two cores
-//! for everything; name a subset to measure one question.
+//! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth`, any other built-in
+//! by name, and any of them with every node raised by `dy` metres as `SCENE@dy`
+//! (`cloth-sphere-48@-0.001`): a cloth dropped onto a sphere is chaotic, 1 mm of height moves
+//! its iterations per step by 10–20 %, so compare variants over such an ensemble
+//! (`cloth-sphere-48@-0.001,cloth-sphere-48,cloth-sphere-48@0.001`). Hours on two cores for
+//! everything; name a subset to measure one question.
 
 use optistep::integrator::Method;
 use optistep::scene::{Scene, SolverKeys};
@@ -26,8 +30,26 @@ use optistep::solver::{SolverSettings, StepStatus};
 use optistep::study::stability;
 use std::time::Instant;
 
-/// A scene of the comparison: a built-in, maybe at another resolution.
-fn scene(name: &str) -> Result<Scene, Box<dyn std::error::Error>> {
+/// A scene of the comparison: a built-in, maybe at another resolution, and with `@dy` (metres)
+/// every node raised by `dy` — the same scene from another height, for an ensemble.
+fn scene(spec: &str) -> Result<Scene, Box<dyn std::error::Error>> {
+    let (name, dy) = match spec.split_once('@') {
+        Some((name, dy)) => (
+            name,
+            dy.parse::<f64>()
+                .map_err(|e| format!("`{spec}`: the height after @: {e}"))?,
+        ),
+        None => (spec, 0.0),
+    };
+    let mut s = named_scene(name)?;
+    for y in s.system.positions.iter_mut().skip(1).step_by(3) {
+        *y += dy;
+    }
+    Ok(s)
+}
+
+/// A built-in scene, maybe at another resolution.
+fn named_scene(name: &str) -> Result<Scene, Box<dyn std::error::Error>> {
     let (base, resolution) = match name {
         "bench-32" => ("bench-cloth", Some(32)),
         "bench-64" => ("bench-cloth", Some(64)),
@@ -96,7 +118,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(str::to_string)
         .collect();
     println!(
-        "{:<34} {:<17} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9}  outcome",
+        "{:<34} {:<23} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9}  outcome",
         "variant",
         "scene",
         "its/step",
@@ -151,7 +173,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let n = done.max(1) as f64;
             println!(
-                "{:<34} {:<17} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9} {:>10.1} {:>9.2e}  {}",
+                "{:<34} {:<23} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9} {:>10.1} {:>9.2e}  {}",
                 v,
                 name,
                 its as f64 / n,
