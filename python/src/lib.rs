@@ -1501,8 +1501,8 @@ fn line_search<'py>(
                 shift.push(h.shift);
                 bound.push(h.step_bound);
                 inner.push(h.inner_iterations as i64);
-                exit.push(h.trust_region.map_or("", |(e, _)| e.name()).to_string());
-                radius.push(h.trust_region.map_or(0.0, |(_, r)| r));
+                exit.push(h.trust_region_exit().to_string());
+                radius.push(h.trust_region_radius());
             }
             let secs = st.timings.total.as_secs_f64();
             t0 += secs;

@@ -114,6 +114,20 @@ pub struct IterationRecord {
     pub trust_region: Option<(super::krylov::Exit, f64)>,
 }
 
+impl IterationRecord {
+    /// [`IterationRecord::trust_region`]'s exit as the tables write it
+    /// ([`super::krylov::Exit::name`]), empty for a factorised direction.
+    pub fn trust_region_exit(&self) -> &'static str {
+        self.trust_region.map_or("", |(exit, _)| exit.name())
+    }
+
+    /// [`IterationRecord::trust_region`]'s radius as the tables write it, 0 for a factorised
+    /// direction.
+    pub fn trust_region_radius(&self) -> f64 {
+        self.trust_region.map_or(0.0, |(_, radius)| radius)
+    }
+}
+
 /// Everything counted during one step.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepStats {

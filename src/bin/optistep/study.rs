@@ -560,8 +560,8 @@ fn line_search(c: &Common) -> Result<()> {
                             Num(h.shift).to_string(),
                             Num(h.step_bound).to_string(),
                             h.inner_iterations.to_string(),
-                            h.trust_region.map_or("", |(e, _)| e.name()).to_string(),
-                            Num(h.trust_region.map_or(0.0, |(_, r)| r)).to_string(),
+                            h.trust_region_exit().to_string(),
+                            Num(h.trust_region_radius()).to_string(),
                         ]);
                         pi.push((k as f64, h.step_residual));
                         pt.push((t0 + h.elapsed, h.step_residual));
