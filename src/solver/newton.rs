@@ -16,9 +16,11 @@ use nalgebra::DVector;
 use std::time::Instant;
 
 // Measured on the benchmark cloth, 2026-12-14 (the README keeps the current figures).
-// First relative regularisation `μ / max_i(H_ii/m_i)` tried after a failed factorisation.
-// Small: the benchmark cloth at N = 64 needs 18.6 Newton iterations per step starting from
-// 1e-4 and 13.9 from 1e-8 (buckling makes its minima nearly singular).
+// Smallest relative regularisation `μ / max_i(H_ii/m_i)` tried after a failed unshifted
+// factorisation (the first, before any climb has been recorded; afterwards a decade below
+// the shift the last climb ended at: see `NewtonCache::climb_memory`). Small: the benchmark
+// cloth at N = 64 needs 18.6 Newton iterations per step starting from 1e-4 and 13.9 from
+// 1e-8 (buckling makes its minima nearly singular).
 const MU_FIRST: f64 = 1e-8;
 // Largest relative μ the `adaptive` strategy tries before projecting instead.
 // 1e-4 left the N = 64 cloth projecting (and crawling) in buckled steps; 1e-2 gives 13.9
@@ -70,6 +72,9 @@ pub struct NewtonCache {
     pub(super) last_mu: f64,
     /// whether the last regularised solve had to climb above its starting μ
     climbed: bool,
+    /// the relative μ at which the last climb from an unshifted attempt succeeded: the next
+    /// such climb starts a decade below it instead of at [`MU_FIRST`]
+    climb_memory: f64,
     /// whether the last direction came from a shifted matrix `H + μM`, μ > 0
     pub(super) shifted: bool,
     /// the trust region's radius, preconditioner and forcing history
@@ -252,10 +257,15 @@ impl NewtonCache {
     /// Solves `(H + μM) d = −∇g` for the smallest μ on the ladder `0, μ₁, 10μ₁, …` (relative
     /// to `max_i H_ii/m_i`, restarting near the last μ that worked) that gives a
     /// positive definite matrix and a descent direction; `None` once μ would exceed `mu_cap`.
-    /// The stored Hessian is left unregularised.
+    /// `μ₁` is a decade below the shift at which the last climb from `μ = 0` succeeded
+    /// ([`MU_FIRST`] before any), so a need that persists from one time step to the next costs
+    /// two failed factorisations instead of one per decade from `MU_FIRST`; where the need has
+    /// fallen by more than a decade since, the shift found is larger than the smallest that
+    /// works, and each later climb starts a decade lower. The stored Hessian is left
+    /// unregularised.
     pub(crate) fn regularised_direction(
         &mut self,
-        ip: &IncrementalPotential,
+        inertia: &[f64],
         grad: &DVector<f64>,
         mu_cap: f64,
         stats: &mut StepStats,
@@ -263,7 +273,6 @@ impl NewtonCache {
         let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
             return None;
         };
-        let inertia = ip.inertia();
         let scale = pattern
             .diagonal
             .iter()
@@ -316,7 +325,19 @@ impl NewtonCache {
                 }
                 stats.non_descent_directions += 1;
             }
-            mu = if mu == 0.0 { MU_FIRST } else { mu * 10.0 };
+            // After a failed unshifted attempt, a decade below where the last such climb
+            // succeeded: a buckled cloth needs about the same shift at the same point of
+            // each time step (iteration 2 of most buckled steps of the benchmark cloth needs
+            // 1e-3…1e-2), and climbing there from 1e-8 spent six failed factorisations each
+            // time. The decade below tracks a need that falls; ×10 still finds one that rises.
+            mu = if mu == 0.0 {
+                (self.climb_memory / 10.0).max(MU_FIRST)
+            } else {
+                mu * 10.0
+            };
+        }
+        if start == 0.0 && self.last_mu > 0.0 && found.is_some() {
+            self.climb_memory = self.last_mu;
         }
         if applied > 0.0 {
             for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
@@ -402,7 +423,7 @@ impl NewtonCache {
         grad: &DVector<f64>,
         stats: &mut StepStats,
     ) -> DVector<f64> {
-        if let Some(d) = self.regularised_direction(ip, grad, MU_LAST, stats) {
+        if let Some(d) = self.regularised_direction(ip.inertia(), grad, MU_LAST, stats) {
             return d;
         }
         stats.gradient_fallbacks += 1;
@@ -600,7 +621,7 @@ impl<'c> Newton<'c> {
         let plain = |d| Ok((d, None, false));
         match strategy {
             HessianStrategy::Adaptive => {
-                match cache.regularised_direction(ip, grad, ADAPTIVE_MU_CAP, stats) {
+                match cache.regularised_direction(ip.inertia(), grad, ADAPTIVE_MU_CAP, stats) {
                     Some(d) => plain(d),
                     None => {
                         // Too indefinite for a small shift: this iteration uses the projected
@@ -614,7 +635,7 @@ impl<'c> Newton<'c> {
                 // Unshifted: μ = 0 only.
                 cache.last_mu = 0.0;
                 let exact = if try_exact {
-                    cache.regularised_direction(ip, grad, 0.0, stats)
+                    cache.regularised_direction(ip.inertia(), grad, 0.0, stats)
                 } else {
                     None
                 };
@@ -960,6 +981,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use approx::assert_relative_eq;
 
     /// A cache holding the 3×3 SPD matrix `A` (lower CSC) as its assembled Hessian.
     fn cache_with(a: [[f64; 3]; 3]) -> NewtonCache {
@@ -982,6 +1004,62 @@ mod tests {
             values,
             shifted: true,
             ..Default::default()
+        }
+    }
+
+    /// A climb from an unshifted attempt starts a decade below where the last one succeeded.
+    /// `A = diag(1, 1, −δ)` with unit inertia (so μ is relative to `max H_ii/m_i = 1`): the
+    /// smallest decade that makes `A + μI` positive definite is the first above δ.
+    #[test]
+    fn a_climb_starts_a_decade_below_the_last_ones_shift() {
+        let climb = |cache: &mut NewtonCache, delta: f64| {
+            cache.values[2] = -delta;
+            // As after an unshifted iteration (the start of a time step).
+            cache.last_mu = 0.0;
+            let mut stats = StepStats::default();
+            let d = cache.regularised_direction(
+                &[1.0; 3],
+                &DVector::from_element(3, 1.0),
+                1.0,
+                &mut stats,
+            );
+            assert!(d.is_some());
+            (cache.last_mu, stats.numeric_factorizations)
+        };
+        let mut cache = NewtonCache {
+            pattern: Some(HessianPattern {
+                n: 3,
+                col_ptr: vec![0, 1, 2, 3],
+                row_idx: vec![0, 1, 2],
+                slots: Vec::new(),
+                diagonal: vec![0, 1, 2],
+            }),
+            values: vec![1.0, 1.0, 0.0],
+            cholesky: Some(
+                SparseCholesky::analyse(3, &[0, 1, 2, 3], &[0, 1, 2], Default::default()).unwrap(),
+            ),
+            ..Default::default()
+        };
+        // The first climb: μ = 0, then 1e-8, 1e-7, …, 1e-3 fail; 1e-2 works.
+        let (mu, fact) = climb(&mut cache, 5e-3);
+        assert_relative_eq!(mu, 1e-2, max_relative = 1e-12);
+        assert_eq!(fact, 8);
+        // The same need again: μ = 0 and 1e-3 fail, 1e-2 works.
+        assert_eq!(climb(&mut cache, 5e-3), (mu, 3));
+        // A need that rose: 0, 1e-3, 1e-2 fail, 1e-1 works.
+        let (mu, fact) = climb(&mut cache, 5e-2);
+        assert_relative_eq!(mu, 1e-1, max_relative = 1e-12);
+        assert_eq!(fact, 4);
+        // One that fell by two decades is overshot once (0 fails, 1e-2 works), then tracked.
+        let (mu, fact) = climb(&mut cache, 5e-4);
+        assert_relative_eq!(mu, 1e-2, max_relative = 1e-12);
+        assert_eq!(fact, 2);
+        let (mu, fact) = climb(&mut cache, 5e-4);
+        assert_relative_eq!(mu, 1e-3, max_relative = 1e-12);
+        assert_eq!(fact, 2);
+        // The stored Hessian is left unshifted (to the round-off of adding and removing μ).
+        for (v, expected) in cache.values.iter().zip([1.0, 1.0, -5e-4]) {
+            assert_relative_eq!(*v, expected, max_relative = 1e-12);
         }
     }
 
