@@ -317,6 +317,9 @@ impl NewtonCache {
                 stats.timings.solve += t.elapsed();
                 let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
                 if slope < 0.0 && slope.is_finite() {
+                    if start == 0.0 && mu > 0.0 {
+                        self.climb_memory = mu;
+                    }
                     self.climbed = mu > start;
                     self.last_mu = mu;
                     self.shifted = mu > 0.0;
@@ -335,9 +338,6 @@ impl NewtonCache {
             } else {
                 mu * 10.0
             };
-        }
-        if start == 0.0 && self.last_mu > 0.0 && found.is_some() {
-            self.climb_memory = self.last_mu;
         }
         if applied > 0.0 {
             for (&s, &w) in pattern.diagonal.iter().zip(inertia) {
@@ -983,7 +983,8 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
-    /// A cache holding the 3×3 SPD matrix `A` (lower CSC) as its assembled Hessian.
+    /// A cache holding the 3×3 symmetric matrix `A` (lower CSC) as its assembled Hessian,
+    /// with its symbolic factorisation.
     fn cache_with(a: [[f64; 3]; 3]) -> NewtonCache {
         let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
         for (col, _) in a.iter().enumerate() {
@@ -993,15 +994,19 @@ mod tests {
             }
             col_ptr.push(row_idx.len());
         }
+        // Each column's first entry is its diagonal one.
+        let diagonal = col_ptr[..3].iter().map(|&k| k as u32).collect();
+        let cholesky = SparseCholesky::analyse(3, &col_ptr, &row_idx, Default::default()).unwrap();
         NewtonCache {
             pattern: Some(HessianPattern {
                 n: 3,
                 col_ptr,
                 row_idx,
                 slots: Vec::new(),
-                diagonal: Vec::new(),
+                diagonal,
             }),
             values,
+            cholesky: Some(cholesky),
             shifted: true,
             ..Default::default()
         }
@@ -1012,8 +1017,10 @@ mod tests {
     /// smallest decade that makes `A + μI` positive definite is the first above δ.
     #[test]
     fn a_climb_starts_a_decade_below_the_last_ones_shift() {
+        let mut cache = cache_with([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]);
+        let last = cache.pattern.as_ref().unwrap().diagonal[2] as usize;
         let climb = |cache: &mut NewtonCache, delta: f64| {
-            cache.values[2] = -delta;
+            cache.values[last] = -delta;
             // As after an unshifted iteration (the start of a time step).
             cache.last_mu = 0.0;
             let mut stats = StepStats::default();
@@ -1025,20 +1032,6 @@ mod tests {
             );
             assert!(d.is_some());
             (cache.last_mu, stats.numeric_factorizations)
-        };
-        let mut cache = NewtonCache {
-            pattern: Some(HessianPattern {
-                n: 3,
-                col_ptr: vec![0, 1, 2, 3],
-                row_idx: vec![0, 1, 2],
-                slots: Vec::new(),
-                diagonal: vec![0, 1, 2],
-            }),
-            values: vec![1.0, 1.0, 0.0],
-            cholesky: Some(
-                SparseCholesky::analyse(3, &[0, 1, 2, 3], &[0, 1, 2], Default::default()).unwrap(),
-            ),
-            ..Default::default()
         };
         // The first climb: μ = 0, then 1e-8, 1e-7, …, 1e-3 fail; 1e-2 works.
         let (mu, fact) = climb(&mut cache, 5e-3);
@@ -1058,8 +1051,9 @@ mod tests {
         assert_relative_eq!(mu, 1e-3, max_relative = 1e-12);
         assert_eq!(fact, 2);
         // The stored Hessian is left unshifted (to the round-off of adding and removing μ).
-        for (v, expected) in cache.values.iter().zip([1.0, 1.0, -5e-4]) {
-            assert_relative_eq!(*v, expected, max_relative = 1e-12);
+        let diagonal = &cache.pattern.as_ref().unwrap().diagonal;
+        for (&s, expected) in diagonal.iter().zip([1.0, 1.0, -5e-4]) {
+            assert_relative_eq!(cache.values[s as usize], expected, max_relative = 1e-12);
         }
     }
 
