@@ -87,6 +87,7 @@ fn variant(
             "initial_guess" => keys.initial_guess = Some(v.into()),
             "ordering" => keys.ordering = Some(v.into()),
             "tension" => keys.tension = Some(v.into()),
+            "modification" => keys.modification = Some(v.into()),
             "refactor_after" => keys.refactor_after = Some(v.parse()?),
             "reuse_factor" => keys.reuse_factor = Some(v.parse()?),
             "trust_region_after" => keys.trust_region_after = Some(v.parse()?),

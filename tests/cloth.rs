@@ -403,3 +403,39 @@ fn the_thousandfold_stiff_cloth_needs_the_mixed_stress() {
         })
     ));
 }
+
+/// `modification = "modified-cholesky"` on the benchmark cloth (N = 32, 60 steps of
+/// buckling under gravity, where the Hessian is indefinite): every step converges under the
+/// default cap, and the key is parsed by name with a one-line error for anything else. (The
+/// factor itself is checked in `solver::linear` and `solver::newton`'s unit tests.)
+#[test]
+fn the_modified_cholesky_variant_converges_the_buckling_benchmark_cloth() {
+    use optistep::scene::SolverKeys;
+    use optistep::solver::{Modification, StepStatus, UnconvergedPolicy};
+    let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
+    SolverKeys {
+        modification: Some("modified-cholesky".into()),
+        ..Default::default()
+    }
+    .apply(&mut scene.solver)
+    .unwrap();
+    assert_eq!(scene.solver.modification, Modification::ModifiedCholesky);
+    scene.solver.on_unconverged = UnconvergedPolicy::Error;
+    let mut sim = scene.simulation().unwrap();
+    for _ in 0..scene.steps {
+        let s = sim.step().unwrap();
+        assert_eq!(s.status, StepStatus::Converged);
+        assert!(s.newton_iterations < 100);
+    }
+    let err = SolverKeys {
+        modification: Some("diagonal".into()),
+        ..Default::default()
+    }
+    .apply(&mut scene.solver)
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("solver.modification") && err.contains("modified-cholesky"),
+        "{err}"
+    );
+}

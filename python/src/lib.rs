@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 12] = [
+const KEYWORDS: [(&str, &str, Kind); 13] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -41,6 +41,7 @@ const KEYWORDS: [(&str, &str, Kind); 12] = [
         Kind::Text,
     ),
     ("tension", "solver.tension", Kind::Text),
+    ("modification", "solver.modification", Kind::Text),
     ("resolution", "cloth.resolution", Kind::Integer),
 ];
 
@@ -111,6 +112,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                         "preconditioner" => solver.preconditioner = Some(v),
                         "preconditioner_precision" => solver.preconditioner_precision = Some(v),
                         "tension" => solver.tension = Some(v),
+                        "modification" => solver.modification = Some(v),
                         _ => solver.hessian = Some(v),
                     }
                 }
@@ -522,7 +524,7 @@ impl PyScene {
     /// scene names (meshes) are relative to its folder. Keyword arguments override its settings
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
     /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner`,
-    /// `preconditioner_precision`, `tension`, `resolution`.
+    /// `preconditioner_precision`, `tension`, `modification`, `resolution`.
     #[staticmethod]
     #[pyo3(signature = (spec, **overrides))]
     fn load(spec: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -827,6 +829,12 @@ impl PyScene {
     #[getter]
     fn tension(&self) -> &'static str {
         self.scene.solver.tension.name()
+    }
+    /// How an indefinite Hessian is made positive definite: `shift` (the μ ladder) or
+    /// `modified-cholesky`.
+    #[getter]
+    fn modification(&self) -> &'static str {
+        self.scene.solver.modification.name()
     }
 
     /// A simulation of the scene at its initial state, with `energies` (objects with

@@ -70,6 +70,10 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", preconditioner_precision="half")
     with pytest.raises(ValueError, match=r"^tension: unknown tension `dual`"):
         optistep.Scene.load("cloth", tension="dual")
+    with pytest.raises(ValueError, match=r"^modification: unknown modification `diagonal`"):
+        optistep.Scene.load("cloth", modification="diagonal")
+    assert optistep.Scene.load("cloth", modification="modified-cholesky").modification \
+        == "modified-cholesky"
     with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
         optistep.Scene.load("cloth", dtt=0.01)
     with pytest.raises(ValueError, match=r"neither a file nor a built-in scene"):

@@ -157,6 +157,8 @@ pub struct SolverKeys {
     pub ordering: Option<String>,
     /// `tension`
     pub tension: Option<String>,
+    /// `modification`
+    pub modification: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -523,6 +525,9 @@ impl SolverKeys {
         }
         if let Some(o) = &self.ordering {
             s.ordering = crate::solver::ordering::Ordering::parse(o, "solver.ordering")?;
+        }
+        if let Some(m) = &self.modification {
+            s.modification = crate::solver::Modification::parse(m, "solver.modification")?;
         }
         if let Some(t) = &self.tension {
             s.tension = crate::solver::Tension::parse(t, "solver.tension")?;

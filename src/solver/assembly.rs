@@ -35,6 +35,16 @@ pub struct HessianPattern {
 }
 
 impl HessianPattern {
+    /// `max_i Hᵢᵢ / wᵢ` over the diagonal of `values` (on this pattern) and the weights `w` —
+    /// with `w` the inertia, the scale the solver's shifts and pivots are relative to.
+    pub fn max_relative_diagonal(&self, values: &[f64], weights: &[f64]) -> f64 {
+        self.diagonal
+            .iter()
+            .zip(weights)
+            .map(|(&s, &w)| values[s as usize] / w)
+            .fold(0.0f64, f64::max)
+    }
+
     /// Records the pattern of `energy`'s Hessian at `x` (full positions) on the free DOFs.
     pub fn build(energy: &dyn Energy, x: &[f64], full_to_free: &[u32], n: usize) -> Self {
         Self::build_with(full_to_free, n, |sink| {

@@ -12,6 +12,7 @@
 //! wrong anywhere the solve is the answer.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
 };
@@ -65,6 +66,13 @@ pub struct SparseCholesky {
     buffer: MemBuffer,
     par: Par,
     factored: Option<Precision>,
+    /// `D` of a modified factorisation of `D A D` ([`SparseCholesky::factorize_modified`]),
+    /// empty otherwise; solves apply it on both sides
+    scaling: Vec<f64>,
+    /// the scaled values `D A D` (scratch of [`SparseCholesky::factorize_modified`])
+    values_scaled: Vec<f64>,
+    /// `+1` for every pivot: the signs the modified LDLᵀ enforces
+    signs: Vec<i8>,
 }
 
 /// The arithmetic a factorisation is computed in.
@@ -160,6 +168,7 @@ impl SparseCholesky {
         let par = parallelism.par();
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+            symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, par),
             symbolic.factorize_numeric_llt_scratch::<f32>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f32>(1, par),
@@ -173,6 +182,9 @@ impl SparseCholesky {
             symbolic,
             par,
             factored: None,
+            scaling: Vec::new(),
+            values_scaled: Vec::new(),
+            signs: Vec::new(),
         })
     }
 
@@ -194,6 +206,7 @@ impl SparseCholesky {
     /// Factorises `A = L Lᵀ` for the lower triangle `values` on the analysed pattern. Returns
     /// `false` if `A` is not (numerically) positive definite.
     pub fn factorize(&mut self, col_ptr: &[usize], row_idx: &[usize], values: &[f64]) -> bool {
+        self.scaling.clear();
         let ok = numeric_llt(
             &self.symbolic,
             &mut self.factor,
@@ -202,6 +215,62 @@ impl SparseCholesky {
             &mut self.buffer,
         );
         self.factored = ok.then_some(Precision::Double);
+        ok
+    }
+
+    /// A modified Cholesky factorisation of the lower triangle `values` of `A`, scaled by the
+    /// diagonal `D = diag(scaling)`: `L Δ Lᵀ = D A D + E`, where faer's dynamic regularisation
+    /// replaces every pivot `≤ floor` of the elimination by `pivot` (so `E` is diagonal,
+    /// non-negative where a pivot was negative, and zero when every pivot of `D A D` exceeds
+    /// `floor`). Later solves return `(A + D⁻¹ E D⁻¹)⁻¹ b = D (L Δ Lᵀ)⁻¹ D b`. `false` only if
+    /// the factorisation breaks down anyway (a non-finite entry).
+    ///
+    /// With `D = W^{-1/2}` for a positive diagonal `W`, a threshold in `D A D`'s units is
+    /// relative to `W` at every DOF alike: the inertia `W = M/(c h²)` makes it a fraction of
+    /// each node's own mass term.
+    pub fn factorize_modified(
+        &mut self,
+        (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
+        scaling: &[f64],
+        floor: f64,
+        pivot: f64,
+    ) -> bool {
+        self.values_scaled.clear();
+        self.values_scaled.extend_from_slice(values);
+        for (col, &dc) in scaling.iter().enumerate() {
+            for k in col_ptr[col]..col_ptr[col + 1] {
+                self.values_scaled[k] *= scaling[row_idx[k]] * dc;
+            }
+        }
+        let n = self.symbolic.nrows();
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+        let a = SparseColMatRef::new(pattern, &self.values_scaled);
+        // LDLᵀ with every pivot's sign required positive: a pivot `≤ floor` becomes `pivot`.
+        // (faer 0.24's LLᵀ regularisation is not usable here: it scales the regularised
+        // column by `1/√pivot` but leaves the old pivot in `L`'s diagonal, `L_jj = a_jj/√δ`:
+        // on diag(4, −2, 9) with δ = 5 its solve returned 2.5 = b₂δ/a² instead of b₂/δ = 0.4.)
+        self.signs.resize(n, 1);
+        let ok = self
+            .symbolic
+            .factorize_numeric_ldlt(
+                &mut self.factor,
+                a,
+                Side::Lower,
+                LdltRegularization {
+                    dynamic_regularization_signs: Some(&self.signs),
+                    dynamic_regularization_delta: pivot,
+                    dynamic_regularization_epsilon: floor,
+                },
+                self.par,
+                MemStack::new(&mut self.buffer),
+                Default::default(),
+            )
+            .is_ok();
+        self.factored = ok.then_some(Precision::Double);
+        self.scaling.clear();
+        if ok {
+            self.scaling.extend_from_slice(scaling);
+        }
         ok
     }
 
@@ -215,6 +284,7 @@ impl SparseCholesky {
         row_idx: &[usize],
         values: &[f64],
     ) -> bool {
+        self.scaling.clear();
         self.values_single.clear();
         self.values_single.extend(values.iter().map(|&v| v as f32));
         if self.values_single.iter().any(|v| !v.is_finite()) {
@@ -239,13 +309,30 @@ impl SparseCholesky {
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         match self.factored {
             Some(Precision::Double) => {
-                triangular_solves(
-                    &self.symbolic,
-                    &self.factor,
-                    rhs,
-                    self.par,
-                    &mut self.buffer,
-                );
+                if self.scaling.is_empty() {
+                    triangular_solves(
+                        &self.symbolic,
+                        &self.factor,
+                        rhs,
+                        self.par,
+                        &mut self.buffer,
+                    );
+                } else {
+                    for (r, d) in rhs.iter_mut().zip(&self.scaling) {
+                        *r *= d;
+                    }
+                    let n = rhs.len();
+                    faer::sparse::linalg::cholesky::LdltRef::new(&self.symbolic, &self.factor)
+                        .solve_in_place_with_conj(
+                            Conj::No,
+                            MatMut::from_column_major_slice_mut(rhs, n, 1),
+                            self.par,
+                            MemStack::new(&mut self.buffer),
+                        );
+                    for (r, d) in rhs.iter_mut().zip(&self.scaling) {
+                        *r *= d;
+                    }
+                }
             }
             Some(Precision::Single) => {
                 self.rhs_single.clear();
@@ -335,6 +422,46 @@ mod tests {
             assert_relative_eq!(r, 0.0, epsilon = 1e-14);
         }
         assert!(!chol.factorize(&col_ptr, &row_idx, &[4.0, 1.0, -3.0, 1.0, 2.0]));
+    }
+
+    /// A modified factorisation leaves a positive definite matrix alone (its solve is the
+    /// plain one, the scaling undone), and changes an indefinite one only at the pivot that
+    /// fails: for `A = diag(4, −2, 9)` scaled by `D = diag(½, 1, ⅓)`, `D A D = diag(1, −2, 1)`,
+    /// the middle pivot becomes `p`, and the solve is `x₂ = D₂² b₂ / p`.
+    #[test]
+    #[allow(clippy::float_cmp)] // the same factorisation twice: bit for bit the same solve
+    fn a_modified_factorisation_changes_only_the_failing_pivot() {
+        let col_ptr = [0, 2, 4, 5];
+        let row_idx = [0, 1, 1, 2, 2];
+        let spd = [4.0, 1.0, 3.0, 1.0, 2.0];
+        let scaling = [0.5, 1.0, 1.0 / 3.0];
+        let mut chol =
+            SparseCholesky::analyse(3, &col_ptr, &row_idx, Parallelism::Sequential).unwrap();
+        assert!(chol.factorize(&col_ptr, &row_idx, &spd));
+        let mut plain = [1.0, 2.0, 3.0];
+        chol.solve_in_place(&mut plain);
+        // Floor far below every pivot of D A D: nothing changes.
+        assert!(chol.factorize_modified((&col_ptr, &row_idx, &spd), &scaling, 1e-3, 10.0));
+        let mut modified = [1.0, 2.0, 3.0];
+        chol.solve_in_place(&mut modified);
+        for (m, p) in modified.iter().zip(plain) {
+            assert_relative_eq!(*m, p, max_relative = 1e-12);
+        }
+        // diag(4, −2, 9): LLT fails; the modified factor replaces the −2 pivot by 5.
+        let indefinite = [4.0, 0.0, -2.0, 0.0, 9.0];
+        assert!(!chol.factorize(&col_ptr, &row_idx, &indefinite));
+        let pivot = 5.0;
+        assert!(chol.factorize_modified((&col_ptr, &row_idx, &indefinite), &scaling, 1e-3, pivot));
+        let mut x = [1.0, 2.0, 3.0];
+        chol.solve_in_place(&mut x);
+        assert_relative_eq!(x[0], 1.0 / 4.0, max_relative = 1e-12);
+        assert_relative_eq!(x[1], 2.0 / pivot, max_relative = 1e-12);
+        assert_relative_eq!(x[2], 3.0 / 9.0, max_relative = 1e-12);
+        // A plain factorisation afterwards solves without the scaling.
+        assert!(chol.factorize(&col_ptr, &row_idx, &spd));
+        let mut again = [1.0, 2.0, 3.0];
+        chol.solve_in_place(&mut again);
+        assert_eq!(again, plain);
     }
 
     /// The 1-D Laplacian `tridiag(−1, 2 + σ, −1)` of size `n`, lower triangle by columns.

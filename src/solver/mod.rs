@@ -242,6 +242,48 @@ impl Tension {
     }
 }
 
+/// How an indefinite Hessian is modified into a positive definite one when the strategy
+/// solves with the exact Hessian (`adaptive`, `exact`; Nocedal and Wright, *Numerical
+/// Optimization*, §3.4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Modification {
+    /// `H + μ max(Hᵢᵢ/mᵢ) M` with the smallest μ of a ×10 ladder that factorises, starting a
+    /// decade below the last climb's (default): every DOF is damped alike, and each failed
+    /// rung costs a factorisation attempt.
+    #[default]
+    Shift,
+    /// Where `H` does not factorise, a modified Cholesky factorisation instead of the ladder:
+    /// `S = W^{-1/2} H W^{-1/2}` (`W` the inertia `M/(c h²)`, so every DOF's inertia is 1)
+    /// is factorised as `L D Lᵀ` with faer's dynamic regularisation, every pivot
+    /// `≤ min(½, 10⁻⁵ s)` replaced by `10⁻² s` (`s = max Sᵢᵢ`): `H` is changed only at the
+    /// pivots that fail, for one failed attempt and one modified factorisation. In
+    /// `adaptive`, only until a stalled trust region hands a step back (then the ladder).
+    /// Measured 2026-12-18 (README *Choosing the default*): fewer iterations and about the
+    /// same time — not (yet) the default.
+    ModifiedCholesky,
+}
+
+impl Modification {
+    /// Both modifications.
+    pub const ALL: [Modification; 2] = [Modification::Shift, Modification::ModifiedCholesky];
+
+    /// The scene-file name: `shift` or `modified-cholesky`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Modification::Shift => "shift",
+            Modification::ModifiedCholesky => "modified-cholesky",
+        }
+    }
+
+    /// Parses a scene-file name, or an error naming `setting` and the choices.
+    pub fn parse(name: &str, setting: &str) -> Result<Self, ModelError> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == name)
+            .ok_or_else(|| unknown_name(setting, "modification", name, &Self::ALL.map(Self::name)))
+    }
+}
+
 /// What to do with a step whose Newton iteration did not converge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum UnconvergedPolicy {
@@ -383,6 +425,8 @@ pub struct SolverSettings {
     pub ordering: ordering::Ordering,
     /// the tension in the springs' geometric stiffness (default mixed)
     pub tension: Tension,
+    /// `adaptive`, `exact`: how an indefinite Hessian is made positive definite (default shift)
+    pub modification: Modification,
 }
 
 impl Default for SolverSettings {
@@ -408,6 +452,7 @@ impl Default for SolverSettings {
             preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,
             tension: Tension::Mixed,
+            modification: Modification::Shift,
         }
     }
 }

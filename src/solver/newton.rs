@@ -5,8 +5,8 @@ use super::krylov;
 use super::line_search::{self, Accepted};
 use super::linear::SparseCholesky;
 use super::{
-    Criterion, HessianMode, HessianStrategy, IncrementalPotential, IterationRecord, SolverSettings,
-    StepStats,
+    Criterion, HessianMode, HessianStrategy, IncrementalPotential, IterationRecord, Modification,
+    SolverSettings, StepStats,
 };
 use argmin::core::{
     ArgminError, Error, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV,
@@ -26,6 +26,15 @@ const MU_FIRST: f64 = 1e-8;
 // 1e-4 left the N = 64 cloth projecting (and crawling) in buckled steps; 1e-2 gives 13.9
 // iterations per step there, while 1e8–1e10 N/m chains still switch to projection.
 const ADAPTIVE_MU_CAP: f64 = 1e-2;
+// The pivot a modified Cholesky factorisation puts where one fails, relative to the largest
+// diagonal entry of the inertia-scaled Hessian: the ladder's typical successful μ on the
+// buckled benchmark cloth (1e-3…1e-2). Measured 2026-12-18, its / fact per step at 1e-3
+// and 1e-2: bench 32 5.2/4.8 and 5.1/4.9, bench 64 9.4/7.5 and 9.3/7.4.
+const MODIFIED_PIVOT: f64 = 1e-2;
+// Largest `‖H d + ∇g‖∞ / ‖∇g‖∞` of a modified Cholesky direction: beyond it the matrix is
+// too indefinite to modify (the ladder's `ADAPTIVE_MU_CAP`); 1 and 0.1 kept every stability
+// verdict and gave the same counts on bench 32 and 64.
+const MODIFIED_RESIDUAL_CAP: f64 = 1.0;
 // Largest relative regularisation before falling back to the gradient direction.
 const MU_LAST: f64 = 1e4;
 // Largest stretch of a shifted Newton direction to the model's minimiser along it (used when
@@ -75,8 +84,12 @@ pub struct NewtonCache {
     /// the relative μ at which the last climb from an unshifted attempt succeeded: the next
     /// such climb starts a decade below it instead of at [`MU_FIRST`]
     climb_memory: f64,
-    /// whether the last direction came from a shifted matrix `H + μM`, μ > 0
+    /// whether the last direction came from a shifted matrix `H + μM`, μ > 0 (or a modified
+    /// Cholesky factor that changed a pivot)
     pub(super) shifted: bool,
+    /// how [`NewtonCache::regularised_direction`] modifies an indefinite Hessian (the
+    /// settings' [`Modification`], set by [`Newton::new`])
+    modification: Modification,
     /// the trust region's radius, preconditioner and forcing history
     pub(super) tr: super::trust_region::TrustRegion,
     /// the warm start's factorised constant Hessian
@@ -263,6 +276,9 @@ impl NewtonCache {
     /// fallen by more than a decade since, the shift found is larger than the smallest that
     /// works, and each later climb starts a decade lower. The stored Hessian is left
     /// unregularised.
+    ///
+    /// Under [`Modification::ModifiedCholesky`] (and `mu_cap > 0`), the unshifted attempt and,
+    /// if it fails, one modified factorisation instead ([`NewtonCache::modified_direction`]).
     pub(crate) fn regularised_direction(
         &mut self,
         inertia: &[f64],
@@ -270,15 +286,13 @@ impl NewtonCache {
         mu_cap: f64,
         stats: &mut StepStats,
     ) -> Option<DVector<f64>> {
+        if self.modification == Modification::ModifiedCholesky && mu_cap > 0.0 {
+            return self.modified_direction(inertia, grad, stats);
+        }
         let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
             return None;
         };
-        let scale = pattern
-            .diagonal
-            .iter()
-            .zip(inertia)
-            .map(|(&s, &w)| self.values[s as usize] / w)
-            .fold(0.0f64, f64::max);
+        let scale = pattern.max_relative_diagonal(&self.values, inertia);
         // Restart from the last μ that worked if it had to climb to get there (the matrix is
         // still that indefinite), from a tenth of it otherwise: on the benchmark cloth this cut
         // factorisations per iteration from 1.61 to 1.39 (N = 64) for 1.7 % more iterations.
@@ -345,6 +359,82 @@ impl NewtonCache {
             }
         }
         found
+    }
+
+    /// Solves `H d = −∇g` if `H` factorises, else `(H + E) d = −∇g` with a modified Cholesky
+    /// factor of the inertia-scaled Hessian `S = W^{-1/2} H W^{-1/2}` (`W` = `inertia`, so each
+    /// DOF's inertia is 1 in `S`): every pivot `≤ min(½, 10⁻³ δ s)` is replaced by `δ s`,
+    /// `s = max Sᵢᵢ` and `δ` = [`MODIFIED_PIVOT`] — the pivot a shift of the ladder's typical
+    /// `μ = 10⁻²` would add. At most two factorisations (the failed attempt stops at its
+    /// first negative pivot) where the ladder climbs through one per decade; `shifted` says
+    /// whether a pivot was changed. `None` without a pattern, or if the direction does not
+    /// descend.
+    pub(crate) fn modified_direction(
+        &mut self,
+        inertia: &[f64],
+        grad: &DVector<f64>,
+        stats: &mut StepStats,
+    ) -> Option<DVector<f64>> {
+        let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
+            return None;
+        };
+        let scale = pattern.max_relative_diagonal(&self.values, inertia);
+        let pivot = MODIFIED_PIVOT * scale;
+        let floor = (1e-3 * pivot).min(0.5);
+        self.tr.factored = false;
+        self.last_mu = 0.0;
+        self.climbed = false;
+        self.shifted = false;
+        let t = Instant::now();
+        stats.numeric_factorizations += 1;
+        let plain = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
+        let ok = plain || {
+            stats.numeric_factorizations += 1;
+            let scaling: Vec<f64> = inertia.iter().map(|w| w.sqrt().recip()).collect();
+            chol.factorize_modified(
+                (&pattern.col_ptr, &pattern.row_idx, &self.values),
+                &scaling,
+                floor,
+                pivot,
+            )
+        };
+        stats.timings.factorization += t.elapsed();
+        if !ok {
+            return None;
+        }
+        let t = Instant::now();
+        self.rhs.clear();
+        self.rhs.extend(grad.iter().map(|g| -g));
+        chol.solve_in_place(&mut self.rhs);
+        stats.solves += 1;
+        stats.timings.solve += t.elapsed();
+        let d = DVector::from_column_slice(&self.rhs);
+        let slope = d.dot(grad);
+        if !(slope < 0.0 && slope.is_finite()) {
+            stats.non_descent_directions += 1;
+            return None;
+        }
+        // Changed pivots show as a residual far above round-off (a pivot in `(0, floor]` can
+        // be changed where `H` itself would factorise, but `H` failed here).
+        let mut relative = 0.0;
+        let modified = !plain && {
+            let hd = self.hessian_times(&d)?;
+            relative = (hd + grad).amax() / grad.amax();
+            relative > 1e-8
+        };
+        // A modification larger than the equation it solves (`‖E d‖∞ > ‖∇g‖∞`): too
+        // indefinite to modify, as beyond the ladder's cap — `adaptive` projects instead. On
+        // the stability suite's crumpled cloth and its BDF2 case with h = 1 s, the modified
+        // directions alone left the solver at the cap (2026-12-18).
+        if relative > MODIFIED_RESIDUAL_CAP {
+            return None;
+        }
+        if modified {
+            stats.regularizations += 1;
+            self.shifted = true;
+            self.last_mu = MODIFIED_PIVOT;
+        }
+        Some(d)
     }
 
     /// `−F⁻¹∇g` with the factor `F` of the last factorisation, if there is one and the
@@ -555,6 +645,7 @@ impl<'c> Newton<'c> {
         position_scale: f64,
     ) -> Self {
         cache.begin_trust_region_step();
+        cache.modification = settings.modification;
         Self {
             cache,
             settings: settings.clone(),
@@ -801,6 +892,14 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     // the factor holds a shifted Hessian).
                     self.handover_best = (gnorm, self.stats.newton_iterations);
                 }
+                // A step a stalled trust region handed back climbs the shift ladder: with the
+                // modified factor there, `cloth-sphere` from 1 mm higher reached the cap at its
+                // step 22 (2026-12-18); before the hand-over the modified factor converges it.
+                self.cache.modification = if self.handover == Handover::Back {
+                    Modification::Shift
+                } else {
+                    self.settings.modification
+                };
                 match self.fresh_direction(ip, y.as_slice(), &grad) {
                     Ok(fresh) => fresh,
                     Err(reason) => {
@@ -1055,6 +1154,63 @@ mod tests {
         for (&s, expected) in diagonal.iter().zip([1.0, 1.0, -5e-4]) {
             assert_relative_eq!(cache.values[s as usize], expected, max_relative = 1e-12);
         }
+    }
+
+    /// A modified Cholesky direction is Newton's own where `H` factorises (one
+    /// factorisation), and where it does not, a descent direction that differs from Newton's
+    /// only along the failing pivot, for one failed attempt and one modified factorisation —
+    /// where the ladder climbs a decade per attempt.
+    #[test]
+    fn a_modified_cholesky_direction_is_newtons_or_changes_the_failing_pivot() {
+        let mut cache = cache_with([[4.0, 1.0, 0.0], [1.0, 3.0, 0.5], [0.0, 0.5, 2.0]]);
+        cache.modification = Modification::ModifiedCholesky;
+        let g = DVector::from_vec(vec![1.0, -2.0, 0.3]);
+        let inertia = [0.5; 3];
+        let mut stats = StepStats::default();
+        let d = cache
+            .regularised_direction(&inertia, &g, ADAPTIVE_MU_CAP, &mut stats)
+            .unwrap();
+        assert_eq!(stats.numeric_factorizations, 1);
+        assert!(!cache.shifted);
+        let r = cache.hessian_times(&d).unwrap() + &g;
+        assert!(
+            r.amax() < 1e-14,
+            "Newton's direction: H d = −g, residual {r}"
+        );
+
+        // diag(1, 1, −1) with inertia ½: the third pivot of S = 2A is −2, below the floor; it
+        // becomes δ s = 1e-2 · 2 = 0.02, i.e. 0.01 in A's units. The modification E d shows
+        // in the residual, 101 |g₂| against ‖g‖∞ = 2: within the cap for g₂ = 0.003.
+        let mut cache = cache_with([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]);
+        cache.modification = Modification::ModifiedCholesky;
+        let mut stats = StepStats::default();
+        let g = DVector::from_vec(vec![1.0, -2.0, 0.003]);
+        let d = cache
+            .regularised_direction(&inertia, &g, ADAPTIVE_MU_CAP, &mut stats)
+            .unwrap();
+        assert_eq!(stats.numeric_factorizations, 2);
+        assert!(cache.shifted);
+        assert!(d.dot(&g) < 0.0);
+        assert_relative_eq!(d[0], -g[0], max_relative = 1e-12);
+        assert_relative_eq!(d[1], -g[1], max_relative = 1e-12);
+        assert_relative_eq!(d[2], -g[2] / (MODIFIED_PIVOT * 1.0), max_relative = 1e-12);
+        // With g₂ = 0.3 the modification outweighs the equation (residual 15 ‖g‖∞): no
+        // direction, and `adaptive` projects instead.
+        let steep = DVector::from_vec(vec![1.0, -2.0, 0.3]);
+        assert!(cache
+            .regularised_direction(&inertia, &steep, ADAPTIVE_MU_CAP, &mut stats)
+            .is_none());
+        // The ladder climbs through failed attempts instead (on diag(1, 1, −½), so that a rung
+        // is clear of the boundary).
+        cache.modification = Modification::Shift;
+        let last = cache.pattern.as_ref().unwrap().diagonal[2] as usize;
+        cache.values[last] = -0.5;
+        let mut stats = StepStats::default();
+        assert!(cache
+            .regularised_direction(&inertia, &g, MU_LAST, &mut stats)
+            .is_some());
+        // 0, 1e-8, …, 1e-1 fail (the shift μ max(Hᵢᵢ/mᵢ) mᵢ = μ must exceed ½); 1 works.
+        assert_eq!(stats.numeric_factorizations, 10);
     }
 
     #[test]

@@ -133,12 +133,7 @@ impl NewtonCache {
         self.shifted = false;
         if shifted {
             let inertia = ip.inertia();
-            let scale = pattern
-                .diagonal
-                .iter()
-                .zip(inertia)
-                .map(|(&s, &w)| self.values[s as usize] / w)
-                .fold(0.0f64, f64::max);
+            let scale = pattern.max_relative_diagonal(&self.values, inertia);
             // The last shift that worked, tried a tenth smaller; from zero up ×10 otherwise.
             let mut mu = if self.tr.mu >= 1e-7 {
                 self.tr.mu / 10.0

@@ -115,6 +115,10 @@ pub struct Overrides {
     /// iterations (mixed)
     #[arg(long)]
     pub tension: Option<String>,
+    /// adaptive, exact: how an indefinite Hessian is made positive definite (shift,
+    /// modified-cholesky)
+    #[arg(long)]
+    pub modification: Option<String>,
     /// cloth resolution (vertices per side), for [cloth] scenes
     #[arg(long)]
     pub resolution: Option<usize>,
@@ -194,6 +198,11 @@ impl Overrides {
             ),
             (o.ordering.is_some(), "--ordering", "solver.ordering"),
             (o.tension.is_some(), "--tension", "solver.tension"),
+            (
+                o.modification.is_some(),
+                "--modification",
+                "solver.modification",
+            ),
         ]
         .into_iter()
         .filter(|(given, ..)| *given)
@@ -282,6 +291,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         preconditioner_precision: o.preconditioner_precision.clone(),
         ordering: o.ordering.clone(),
         tension: o.tension.clone(),
+        modification: o.modification.clone(),
     };
     scene.apply_overrides(&integrator, &solver, o.resolution, &names)
 }
