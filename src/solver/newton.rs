@@ -88,7 +88,8 @@ pub struct NewtonCache {
     /// Cholesky factor that changed a pivot)
     pub(super) shifted: bool,
     /// how [`NewtonCache::regularised_direction`] modifies an indefinite Hessian (the
-    /// settings' [`Modification`], set by [`Newton::new`])
+    /// settings' [`Modification`], or the ladder after a hand-back: set by each Newton
+    /// iteration before it asks for a direction)
     modification: Modification,
     /// the trust region's radius, preconditioner and forcing history
     pub(super) tr: super::trust_region::TrustRegion,
@@ -323,13 +324,7 @@ impl NewtonCache {
             // The factor now holds (a shift of) the exact Hessian, not a preconditioner.
             self.tr.factored = false;
             if ok {
-                let t = Instant::now();
-                self.rhs.clear();
-                self.rhs.extend(grad.iter().map(|g| -g));
-                chol.solve_in_place(&mut self.rhs);
-                stats.solves += 1;
-                stats.timings.solve += t.elapsed();
-                let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
+                let slope = solve_negated(chol, grad, &mut self.rhs, stats);
                 if slope < 0.0 && slope.is_finite() {
                     if start == 0.0 && mu > 0.0 {
                         self.climb_memory = mu;
@@ -378,9 +373,6 @@ impl NewtonCache {
         let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
             return None;
         };
-        let scale = pattern.max_relative_diagonal(&self.values, inertia);
-        let pivot = MODIFIED_PIVOT * scale;
-        let floor = (1e-3 * pivot).min(0.5);
         self.tr.factored = false;
         self.last_mu = 0.0;
         self.climbed = false;
@@ -390,6 +382,8 @@ impl NewtonCache {
         let plain = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
         let ok = plain || {
             stats.numeric_factorizations += 1;
+            let pivot = MODIFIED_PIVOT * pattern.max_relative_diagonal(&self.values, inertia);
+            let floor = (1e-3 * pivot).min(0.5);
             let scaling: Vec<f64> = inertia.iter().map(|w| w.sqrt().recip()).collect();
             chol.factorize_modified(
                 (&pattern.col_ptr, &pattern.row_idx, &self.values),
@@ -402,37 +396,29 @@ impl NewtonCache {
         if !ok {
             return None;
         }
-        let t = Instant::now();
-        self.rhs.clear();
-        self.rhs.extend(grad.iter().map(|g| -g));
-        chol.solve_in_place(&mut self.rhs);
-        stats.solves += 1;
-        stats.timings.solve += t.elapsed();
-        let d = DVector::from_column_slice(&self.rhs);
-        let slope = d.dot(grad);
+        let slope = solve_negated(chol, grad, &mut self.rhs, stats);
         if !(slope < 0.0 && slope.is_finite()) {
             stats.non_descent_directions += 1;
             return None;
         }
-        // Changed pivots show as a residual far above round-off (a pivot in `(0, floor]` can
-        // be changed where `H` itself would factorise, but `H` failed here).
-        let mut relative = 0.0;
-        let modified = !plain && {
-            let hd = self.hessian_times(&d)?;
-            relative = (hd + grad).amax() / grad.amax();
-            relative > 1e-8
-        };
-        // A modification larger than the equation it solves (`‖E d‖∞ > ‖∇g‖∞`): too
-        // indefinite to modify, as beyond the ladder's cap — `adaptive` projects instead. On
-        // the stability suite's crumpled cloth and its BDF2 case with h = 1 s, the modified
-        // directions alone left the solver at the cap (2026-12-18).
-        if relative > MODIFIED_RESIDUAL_CAP {
-            return None;
-        }
-        if modified {
-            stats.regularizations += 1;
-            self.shifted = true;
-            self.last_mu = MODIFIED_PIVOT;
+        let d = DVector::from_column_slice(&self.rhs);
+        if !plain {
+            // The modification shows as the residual `‖H d + ∇g‖∞ = ‖E d‖∞`.
+            let relative = (self.hessian_times(&d)? + grad).amax() / grad.amax();
+            // Larger than the equation it solves: too indefinite to modify, as beyond the
+            // ladder's cap — `adaptive` projects instead. On the stability suite's crumpled
+            // cloth and its BDF2 case with h = 1 s, the modified directions alone left the
+            // solver at the cap (2026-12-18).
+            if relative > MODIFIED_RESIDUAL_CAP {
+                return None;
+            }
+            // Far above round-off: a pivot was changed (one in `(0, floor]` can be changed
+            // where `H` would factorise, but `H` failed here).
+            if relative > 1e-8 {
+                stats.regularizations += 1;
+                self.shifted = true;
+                self.last_mu = MODIFIED_PIVOT;
+            }
         }
         Some(d)
     }
@@ -445,14 +431,8 @@ impl NewtonCache {
         stats: &mut StepStats,
     ) -> Option<DVector<f64>> {
         let chol = self.cholesky.as_mut().filter(|c| c.is_factored())?;
-        let t = Instant::now();
-        self.rhs.clear();
-        self.rhs.extend(grad.iter().map(|g| -g));
-        chol.solve_in_place(&mut self.rhs);
-        stats.solves += 1;
         stats.reused_factorizations += 1;
-        stats.timings.solve += t.elapsed();
-        let slope: f64 = self.rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum();
+        let slope = solve_negated(chol, grad, &mut self.rhs, stats);
         (slope < 0.0 && slope.is_finite()).then(|| DVector::from_column_slice(&self.rhs))
     }
 
@@ -524,6 +504,23 @@ impl NewtonCache {
             grad.iter().zip(ip.inertia()).map(|(g, w)| -g / w),
         )
     }
+}
+
+/// `rhs ← −F⁻¹∇g` with the factor `F` in `chol` (one solve, counted and timed); returns the
+/// slope `rhsᵀ∇g`, negative for a descent direction.
+fn solve_negated(
+    chol: &mut SparseCholesky,
+    grad: &DVector<f64>,
+    rhs: &mut Vec<f64>,
+    stats: &mut StepStats,
+) -> f64 {
+    let t = Instant::now();
+    rhs.clear();
+    rhs.extend(grad.iter().map(|g| -g));
+    chol.solve_in_place(rhs);
+    stats.solves += 1;
+    stats.timings.solve += t.elapsed();
+    rhs.iter().zip(grad.iter()).map(|(d, g)| d * g).sum()
 }
 
 /// A step handed over to the trust region after K iterations goes back to adaptive after
@@ -645,7 +642,6 @@ impl<'c> Newton<'c> {
         position_scale: f64,
     ) -> Self {
         cache.begin_trust_region_step();
-        cache.modification = settings.modification;
         Self {
             cache,
             settings: settings.clone(),
