@@ -1,5 +1,6 @@
 //! Benchmarks on the benchmark cloth (`../shared/bench/README.md`): Hessian assembly, numeric
-//! factorisation, triangular solve and one full backward-Euler step, at several sizes.
+//! factorisation (plain LLᵀ and the modified LDLᵀ), triangular solve and one full
+//! backward-Euler step, at several sizes.
 //!
 //! `cargo bench` measures N = 32, 64, 81, 128, 256 (the full step up to 128); under
 //! `cargo test` (which runs every benchmark once) only N = 16 and 32, so they never rot.
@@ -84,6 +85,24 @@ fn kernels(c: &mut Criterion) {
                 assert!(chol.factorize(&pattern.col_ptr, &pattern.row_idx, black_box(&values)))
             })
         });
+        // `modification = "modified-cholesky"`'s factorisation of the same matrix: the scaling
+        // copy and faer's LDLᵀ with regularised pivots (none replaced here, the matrix is
+        // positive definite), beside the LLᵀ above. 2026-12-18, N = 128, same run: 83.1
+        // against 80.4 ms (+3 %); so where the variant loses at N = 128 it is the number of
+        // factorisations, not their price.
+        let scaling: Vec<f64> = inertia.iter().map(|w| w.sqrt().recip()).collect();
+        let pivot = 1e-2 * pattern.max_relative_diagonal(&values, &inertia);
+        group.bench_function("modified factorization", |b| {
+            b.iter(|| {
+                assert!(chol.factorize_modified(
+                    (&pattern.col_ptr, &pattern.row_idx, black_box(&values)),
+                    &scaling,
+                    (1e-3 * pivot).min(0.5),
+                    pivot,
+                ))
+            })
+        });
+        assert!(chol.factorize(&pattern.col_ptr, &pattern.row_idx, &values));
         let rhs = vec![1.0; dofs];
         group.bench_function("solve", |b| {
             b.iter_batched(

@@ -222,8 +222,11 @@ impl SparseCholesky {
     /// diagonal `D = diag(scaling)`: `L Δ Lᵀ = D A D + E`, where faer's dynamic regularisation
     /// replaces every pivot `≤ floor` of the elimination by `pivot` (so `E` is diagonal,
     /// non-negative where a pivot was negative, and zero when every pivot of `D A D` exceeds
-    /// `floor`). Later solves return `(A + D⁻¹ E D⁻¹)⁻¹ b = D (L Δ Lᵀ)⁻¹ D b`. `false` only if
-    /// the factorisation breaks down anyway (a non-finite entry).
+    /// `floor`). Later solves return `(A + D⁻¹ E D⁻¹)⁻¹ b = D (L Δ Lᵀ)⁻¹ D b`. `false` if the
+    /// factorisation breaks down anyway, on a zero or non-finite pivot: the replacements bound
+    /// no entry of `L`, so on a strongly indefinite matrix the elimination's growth can
+    /// overflow — the benchmark cloth's N = 128 Hessian with `1.05 W` taken off its diagonal
+    /// does (2026-12-18); callers treat it as a matrix too indefinite to modify.
     ///
     /// With `D = W^{-1/2}` for a positive diagonal `W`, a threshold in `D A D`'s units is
     /// relative to `W` at every DOF alike: the inertia `W = M/(c h²)` makes it a fraction of
