@@ -222,11 +222,17 @@ impl SparseCholesky {
     /// diagonal `D = diag(scaling)`: `L Δ Lᵀ = D A D + E`, where faer's dynamic regularisation
     /// replaces every pivot `≤ floor` of the elimination by `pivot` (so `E` is diagonal,
     /// non-negative where a pivot was negative, and zero when every pivot of `D A D` exceeds
-    /// `floor`). Later solves return `(A + D⁻¹ E D⁻¹)⁻¹ b = D (L Δ Lᵀ)⁻¹ D b`. `false` if the
-    /// factorisation breaks down anyway, on a zero or non-finite pivot: the replacements bound
-    /// no entry of `L`, so on a strongly indefinite matrix the elimination's growth can
-    /// overflow — the benchmark cloth's N = 128 Hessian with `1.05 W` taken off its diagonal
-    /// does (2026-12-18); callers treat it as a matrix too indefinite to modify.
+    /// `floor`). Later solves return `(A + D⁻¹ E D⁻¹)⁻¹ b = D (L Δ Lᵀ)⁻¹ D b`.
+    ///
+    /// Not stable on strongly indefinite matrices: the replacements bound no entry of `L`
+    /// (Gill–Murray–Wright's `β` bound would; faer offers none), so the elimination's growth
+    /// can overflow. Then this returns `false` (a zero or non-finite pivot), or `true` with a
+    /// factor whose solves are not finite (faer checks only the pivots) — callers must test
+    /// the solve. Measured 2026-12-18 on the benchmark cloth's first exact Hessian with `c W`
+    /// taken off its diagonal, `pivot = r max Sᵢᵢ`: N = 64, `c = 1.05`: a non-finite solve at
+    /// `r = 10⁻²`, correct (`E ≥ 0`, diagonal) at `10⁻¹` and `1`; `c = 2`: a breakdown at every
+    /// `r`; N = 128, `c = 1.05`: breakdowns at `r = 10⁻²` and `1`. In the solver at N = 128
+    /// it broke down 22 times in the first 12 steps.
     ///
     /// With `D = W^{-1/2}` for a positive diagonal `W`, a threshold in `D A D`'s units is
     /// relative to `W` at every DOF alike: the inertia `W = M/(c h²)` makes it a fraction of
