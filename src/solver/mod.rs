@@ -259,7 +259,9 @@ pub enum Modification {
     /// pivots that fail, for one failed attempt and one modified factorisation. In
     /// `adaptive`, only until a stalled trust region hands a step back (then the ladder).
     /// Measured 2026-12-18 (README *Choosing the default*): fewer iterations and about the
-    /// same time — not (yet) the default.
+    /// same time — not (yet) the default; on strongly indefinite Hessians (the benchmark
+    /// cloth at N = 128) the regularised `L D Lᵀ` can break down, and each breakdown costs a
+    /// projected iteration on top ([`linear::SparseCholesky::factorize_modified`]).
     ModifiedCholesky,
 }
 
