@@ -1225,3 +1225,42 @@ fn stats_columns_are_the_librarys_counters() {
     }
     assert!(factorizations >= 1);
 }
+
+/// `export-hessian --time` factorises with the solver's own ordering: nested dissection's
+/// factor is named and differs in size from AMD's (it once timed AMD whatever was asked).
+#[test]
+fn export_hessian_times_the_ordering_asked_for() {
+    let d = dir("export-ordering");
+    let factor = |ordering: &str| {
+        let out = d.join(format!("{ordering}.mtx"));
+        let o = optistep(&[
+            "export-hessian",
+            "bench-cloth",
+            "--resolution",
+            "12",
+            "--out",
+            out.to_str().unwrap(),
+            "--time",
+            "1",
+            "--ordering",
+            ordering,
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("faer"))
+            .unwrap_or_else(|| panic!("no timing line in {text}"))
+            .to_string();
+        assert!(line.contains(&format!("supernodal, {ordering},")), "{line}");
+        let nnz: usize = line.rsplit(' ').next().unwrap().parse().unwrap();
+        (nnz, std::fs::read(&out).unwrap())
+    };
+    let (amd, amd_file) = factor("amd");
+    let (nd, nd_file) = factor("nested-dissection");
+    assert_ne!(amd, nd, "both orderings gave nnz(L) = {amd}");
+    assert_eq!(
+        amd_file, nd_file,
+        "the ordering changed the exported matrix"
+    );
+}

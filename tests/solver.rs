@@ -480,12 +480,26 @@ fn nested_dissection_gives_the_same_steps() {
         for _ in 0..3 {
             sim.step().unwrap();
         }
-        let nnz = sim.newton_cache().sizes().unwrap().2;
-        (sim.system().positions.clone(), nnz)
+        let cache = sim.newton_cache();
+        let nnz = cache.sizes().unwrap().2;
+        // The order the cache reports reproduces its analysis (what `export-hessian` times).
+        let (col_ptr, row_idx, _) = cache.hessian().unwrap();
+        let again = optistep::solver::linear::SparseCholesky::analyse_ordered(
+            col_ptr.len() - 1,
+            col_ptr,
+            row_idx,
+            optistep::solver::linear::Parallelism::Sequential,
+            cache.elimination_order(),
+        )
+        .unwrap();
+        assert_eq!(again.factor_nnz(), nnz);
+        let ordered = cache.elimination_order().is_some();
+        (sim.system().positions.clone(), nnz, ordered)
     };
     use optistep::solver::ordering::Ordering;
-    let (amd, nnz_amd) = run(Ordering::Amd);
-    let (nd, nnz_nd) = run(Ordering::NestedDissection);
+    let (amd, nnz_amd, amd_ordered) = run(Ordering::Amd);
+    let (nd, nnz_nd, nd_ordered) = run(Ordering::NestedDissection);
+    assert!(!amd_ordered && nd_ordered);
     assert_ne!(nnz_amd, nnz_nd);
     assert!(
         common::max_diff(&amd, &nd) < 1e-9,

@@ -100,6 +100,8 @@ pub struct NewtonCache {
     /// `progressive`: the true Hessian failed to factorise and no full step has been taken
     /// since
     exact_failed: bool,
+    /// the elimination order of the current analysis (`None`: faer's AMD)
+    order: Option<Vec<usize>>,
 }
 
 impl NewtonCache {
@@ -137,6 +139,14 @@ impl NewtonCache {
             (Some(p), Some(c)) => Some((p.n, p.nnz(), c.factor_nnz())),
             _ => None,
         }
+    }
+
+    /// The elimination order of the current symbolic analysis (`order[i]` the DOF eliminated
+    /// `i`-th), `None` for faer's approximate minimum degree or before the first analysis:
+    /// with [`SparseCholesky::analyse_ordered`] it reproduces the solver's factorisation of
+    /// [`NewtonCache::hessian`].
+    pub fn elimination_order(&self) -> Option<&[usize]> {
+        self.order.as_deref()
     }
 
     /// The last assembled Hessian as `(col_ptr, row_idx, values)` of its lower triangle.
@@ -212,6 +222,7 @@ impl NewtonCache {
         );
         stats.timings.factorization += t.elapsed();
         self.cholesky = Some(analysis?);
+        self.order = order;
         self.tr.factored = false;
         stats.symbolic_factorizations += 1;
         self.pattern = Some(pattern);

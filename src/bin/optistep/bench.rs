@@ -141,6 +141,7 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
     let mut scene = crate::load_scene(&args.scene, &args.overrides)?;
     scene.solver.max_iterations = 1;
     scene.solver.on_unconverged = UnconvergedPolicy::Accept;
+    let ordering = scene.solver.ordering;
     let mut sim = scene.simulation().map_err(|e| anyhow::anyhow!("{e}"))?;
     if sim.integrator().is_explicit() {
         bail!(
@@ -169,8 +170,12 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
         use std::time::Instant;
         let n = col_ptr.len() - 1;
         let t = Instant::now();
-        let mut chol = SparseCholesky::analyse(n, col_ptr, row_idx, Parallelism::Sequential)
-            .map_err(|e| anyhow::anyhow!(e))?;
+        // The solver's own ordering (the scene's `ordering`), so the figure is of the
+        // factorisation the solver runs.
+        let order = sim.newton_cache().elimination_order();
+        let mut chol =
+            SparseCholesky::analyse_ordered(n, col_ptr, row_idx, Parallelism::Sequential, order)
+                .map_err(|e| anyhow::anyhow!(e))?;
         let analyse = t.elapsed().as_secs_f64() * 1e3;
         let mut times = Vec::new();
         for _ in 0..args.time {
@@ -186,7 +191,8 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
         let solve = t.elapsed().as_secs_f64() * 1e3;
         times.sort_by(f64::total_cmp);
         say!(
-            "faer (supernodal, AMD, sequential): analyse {analyse:.2} ms, factor {:.2}/{:.2} ms (median/min of {}), solve {solve:.2} ms, nnz(L) {}",
+            "faer (supernodal, {}, sequential): analyse {analyse:.2} ms, factor {:.2}/{:.2} ms (median/min of {}), solve {solve:.2} ms, nnz(L) {}",
+            ordering.name(),
             times[times.len() / 2],
             times[0],
             times.len(),
