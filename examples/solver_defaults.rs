@@ -89,6 +89,7 @@ fn variant(
             "tension" => keys.tension = Some(v.into()),
             "modification" => keys.modification = Some(v.into()),
             "refactor_after" => keys.refactor_after = Some(v.parse()?),
+            "inner_tolerance" => keys.inner_tolerance = Some(v.parse()?),
             "reuse_factor" => keys.reuse_factor = Some(v.parse()?),
             "trust_region_after" => keys.trust_region_after = Some(v.parse()?),
             "line_search" => keys.line_search = Some(v.into()),
