@@ -141,7 +141,7 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
     let mut scene = crate::load_scene(&args.scene, &args.overrides)?;
     scene.solver.max_iterations = 1;
     scene.solver.on_unconverged = UnconvergedPolicy::Accept;
-    let ordering = scene.solver.ordering;
+    let asked = scene.solver.ordering;
     let mut sim = scene.simulation().map_err(|e| anyhow::anyhow!("{e}"))?;
     if sim.integrator().is_explicit() {
         bail!(
@@ -173,6 +173,12 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
         // The solver's own ordering (the scene's `ordering`), so the figure is of the
         // factorisation the solver runs.
         let order = sim.newton_cache().elimination_order();
+        // Named from the order the analysis used: nested dissection falls back to AMD where
+        // the free DOFs do not come in node triples.
+        let ordering = match order {
+            Some(_) => asked,
+            None => optistep::solver::ordering::Ordering::Amd,
+        };
         let mut chol =
             SparseCholesky::analyse_ordered(n, col_ptr, row_idx, Parallelism::Sequential, order)
                 .map_err(|e| anyhow::anyhow!(e))?;
