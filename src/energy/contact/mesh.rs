@@ -1069,8 +1069,12 @@ impl MeshContact {
     ) {
         // The blocks stay where they are computed; only (pair, index) keys are sorted.
         let candidates = self.candidates_at(x, dhat);
-        let mut keys: Vec<(PairId, u32)> = Vec::with_capacity(candidates.len() + self.lagged.len());
-        let mut blocks: Vec<SMatrix<f64, 12, 12>> = Vec::with_capacity(keys.capacity());
+        // Sized by the pairs within d̂ as they come, not by the candidates: those are every
+        // pair the line search's segment could bring within d̂, and a long trial step lists
+        // millions (a 48² cloth's 33 million, whose 12 × 12 blocks reserved up front were a
+        // 38 GB allocation and an abort).
+        let mut keys: Vec<(PairId, u32)> = Vec::new();
+        let mut blocks: Vec<SMatrix<f64, 12, 12>> = Vec::new();
         for id in candidates {
             let kind = self.kind(&id);
             if let Some(j) = pairs::derivatives(kind, &self.points(x, &id), dhat, kappa) {
