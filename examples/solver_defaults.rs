@@ -17,7 +17,8 @@
 //! Variants are `[solver]` settings written as `hessian[+key=value…]`, e.g.
 //! `adaptive`, `projected`, `levenberg-marquardt`, `trust-region+preconditioner=shifted`,
 //! `projected+filter=absolute`. Scenes are `bench-32`, `bench-64`, `bench-81`,
-//! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth`, any other built-in
+//! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth` (`bench-N`, `cloth-sphere-N`,
+//! `shell-sphere-N` at any resolution N), any other built-in
 //! by name, and any of them with every node raised by `dy` metres as `SCENE@dy`
 //! (`cloth-sphere-48@-0.001`): a cloth dropped onto a sphere is chaotic, 1 mm of height moves
 //! its iterations per step by 10–20 %, so compare variants over such an ensemble
@@ -50,13 +51,16 @@ fn scene(spec: &str) -> Result<Scene, Box<dyn std::error::Error>> {
 
 /// A built-in scene, maybe at another resolution.
 fn named_scene(name: &str) -> Result<Scene, Box<dyn std::error::Error>> {
-    let (base, resolution) = match name {
-        "bench-32" => ("bench-cloth", Some(32)),
-        "bench-64" => ("bench-cloth", Some(64)),
-        "bench-81" => ("bench-cloth", Some(81)),
-        "cloth-sphere-48" => ("cloth-sphere", Some(48)),
-        "shell-sphere-48" => ("shell-sphere", Some(48)),
-        other => (other, None),
+    // `bench-N`, `cloth-sphere-N`, `shell-sphere-N`: that scene at resolution N.
+    let (base, resolution) = match name.rsplit_once('-') {
+        Some((base @ ("bench" | "cloth-sphere" | "shell-sphere"), r)) => (
+            if base == "bench" { "bench-cloth" } else { base },
+            Some(
+                r.parse::<usize>()
+                    .map_err(|e| format!("`{name}`: the resolution: {e}"))?,
+            ),
+        ),
+        _ => (name, None),
     };
     let mut s = Scene::builtin(base).ok_or(format!("no scene {base}"))??;
     if let Some(r) = resolution {
