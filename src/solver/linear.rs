@@ -12,7 +12,8 @@
 //! wrong anywhere the solve is the answer.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+
+use super::modified_ldlt::{gmw_bound, ModifiedLdlt, PivotRule};
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
 };
@@ -71,8 +72,8 @@ pub struct SparseCholesky {
     scaling: Vec<f64>,
     /// the scaled values `D A D` (scratch of [`SparseCholesky::factorize_modified`])
     values_scaled: Vec<f64>,
-    /// `+1` for every pivot: the signs the modified LDLᵀ enforces
-    signs: Vec<i8>,
+    /// the scatter map and scratch of [`SparseCholesky::factorize_modified`]
+    modified: ModifiedLdlt,
 }
 
 /// The arithmetic a factorisation is computed in.
@@ -168,7 +169,6 @@ impl SparseCholesky {
         let par = parallelism.par();
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
-            symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, par),
             symbolic.factorize_numeric_llt_scratch::<f32>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f32>(1, par),
@@ -184,7 +184,7 @@ impl SparseCholesky {
             factored: None,
             scaling: Vec::new(),
             values_scaled: Vec::new(),
-            signs: Vec::new(),
+            modified: ModifiedLdlt::default(),
         })
     }
 
@@ -219,20 +219,21 @@ impl SparseCholesky {
     }
 
     /// A modified Cholesky factorisation of the lower triangle `values` of `A`, scaled by the
-    /// diagonal `D = diag(scaling)`: `L Δ Lᵀ = D A D + E`, where faer's dynamic regularisation
-    /// replaces every pivot `≤ floor` of the elimination by `pivot` (so `E` is diagonal,
-    /// non-negative where a pivot was negative, and zero when every pivot of `D A D` exceeds
-    /// `floor`). Later solves return `(A + D⁻¹ E D⁻¹)⁻¹ b = D (L Δ Lᵀ)⁻¹ D b`.
+    /// diagonal `D = diag(scaling)`: `L Δ Lᵀ = D A D + E` with Gill, Murray and Wright's rule
+    /// on the supernodal structure of this analysis (`modified_ldlt`): every pivot `≤ floor`
+    /// of the elimination becomes `pivot`, and every pivot is raised to at least `θ_j²/β²`
+    /// (`θ_j` the largest entry below it, `β²` GMW's bound of `D A D`), so that
+    /// `|l_ij| √Δ_j ≤ β` and the elimination cannot grow. `E` is diagonal and non-negative,
+    /// and zero when `D A D` is positive definite with every pivot above `floor`. Later
+    /// solves return `(A + D⁻¹ E D⁻¹)⁻¹ b = D (L Δ Lᵀ)⁻¹ D b`. `false` only for a non-finite
+    /// value in `A`.
     ///
-    /// Not stable on strongly indefinite matrices: the replacements bound no entry of `L`
-    /// (Gill–Murray–Wright's `β` bound would; faer offers none), so the elimination's growth
-    /// can overflow. Then this returns `false` (a zero or non-finite pivot), or `true` with a
-    /// factor whose solves are not finite (faer checks only the pivots) — callers must test
-    /// the solve. Measured 2026-12-18 on the benchmark cloth's first exact Hessian with `c W`
-    /// taken off its diagonal, `pivot = r max Sᵢᵢ`: N = 64, `c = 1.05`: a non-finite solve at
-    /// `r = 10⁻²`, correct (`E ≥ 0`, diagonal) at `10⁻¹` and `1`; `c = 2`: a breakdown at every
-    /// `r`; N = 128, `c = 1.05`: breakdowns at `r = 10⁻²` and `1`. In the solver at N = 128
-    /// it broke down 22 times in the first 12 steps.
+    /// Until 2026-12-21 this was faer's dynamically regularised `L D Lᵀ`, the replacement
+    /// alone: it bounds no entry of `L`, and on strongly indefinite matrices it broke down
+    /// (N = 64 benchmark cloth's Hessian with `1.05 W` off its diagonal: a non-finite solve at
+    /// `pivot = 10⁻² max Sᵢᵢ`; in the solver at N = 128, 22 breakdowns in 12 steps, each an
+    /// extra factorisation). Measured 2026-12-21, the bounded factor costs 1.0–1.3× faer's
+    /// `L Lᵀ` of the same matrix (`optistep export-hessian --time` prints both).
     ///
     /// With `D = W^{-1/2}` for a positive diagonal `W`, a threshold in `D A D`'s units is
     /// relative to `W` at every DOF alike: the inertia `W = M/(c h²)` makes it a fraction of
@@ -251,28 +252,19 @@ impl SparseCholesky {
                 self.values_scaled[k] *= scaling[row_idx[k]] * dc;
             }
         }
-        let n = self.symbolic.nrows();
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
-        let a = SparseColMatRef::new(pattern, &self.values_scaled);
-        // LDLᵀ with every pivot's sign required positive: a pivot `≤ floor` becomes `pivot`.
-        // (faer 0.24's LLᵀ regularisation is not usable here: it scales the regularised
-        // column by `1/√pivot` but leaves the old pivot in `L`'s diagonal, `L_jj = a_jj/√δ`:
-        // on diag(4, −2, 9) with δ = 5 its solve returned 2.5 = b₂δ/a² instead of b₂/δ = 0.4.)
-        self.signs.resize(n, 1);
+        let rule = PivotRule {
+            floor,
+            pivot,
+            beta_squared: gmw_bound(col_ptr, row_idx, &self.values_scaled),
+        };
         let ok = self
-            .symbolic
-            .factorize_numeric_ldlt(
+            .modified
+            .factorize(
+                &self.symbolic,
                 &mut self.factor,
-                a,
-                Side::Lower,
-                LdltRegularization {
-                    dynamic_regularization_signs: Some(&self.signs),
-                    dynamic_regularization_delta: pivot,
-                    dynamic_regularization_epsilon: floor,
-                },
+                (col_ptr, row_idx, &self.values_scaled),
+                rule,
                 self.par,
-                MemStack::new(&mut self.buffer),
-                Default::default(),
             )
             .is_ok();
         self.factored = ok.then_some(Precision::Double);

@@ -26,6 +26,7 @@ pub mod krylov;
 mod levenberg;
 mod line_search;
 pub mod linear;
+mod modified_ldlt;
 mod newton;
 pub mod ordering;
 mod stats;
@@ -254,14 +255,13 @@ pub enum Modification {
     Shift,
     /// Where `H` does not factorise, a modified Cholesky factorisation instead of the ladder:
     /// `S = W^{-1/2} H W^{-1/2}` (`W` the inertia `M/(c h²)`, so every DOF's inertia is 1)
-    /// is factorised as `L D Lᵀ` with faer's dynamic regularisation, every pivot
-    /// `≤ min(½, 10⁻⁵ s)` replaced by `10⁻² s` (`s = max Sᵢᵢ`): `H` is changed only at the
-    /// pivots that fail, for one failed attempt and one modified factorisation. In
-    /// `adaptive`, only until a stalled trust region hands a step back (then the ladder).
-    /// Measured 2026-12-18 (README *Choosing the default*): fewer iterations and about the
-    /// same time — not (yet) the default; on strongly indefinite Hessians (the benchmark
-    /// cloth at N = 128) the regularised `L D Lᵀ` can break down, and each breakdown costs a
-    /// projected iteration on top ([`linear::SparseCholesky::factorize_modified`]).
+    /// is factorised as `L D Lᵀ` by Gill, Murray and Wright's rule, every pivot
+    /// `≤ min(½, 10⁻⁵ s)` replaced by `10⁻² s` (`s = max Sᵢᵢ`) and every pivot raised to
+    /// bound `L`'s entries ([`linear::SparseCholesky::factorize_modified`]): `H` is changed
+    /// only at the pivots that fail or would make the elimination grow, for one failed
+    /// attempt and one modified factorisation. In `adaptive`, only until a stalled trust
+    /// region hands a step back (then the ladder). Measured (README *Choosing the default*):
+    /// fewer iterations on the contact scenes, about the same time.
     ModifiedCholesky,
 }
 

@@ -374,8 +374,8 @@ impl NewtonCache {
     /// `μ = 10⁻²` would add. At most two factorisations (the failed attempt stops at its
     /// first negative pivot) where the ladder climbs through one per decade; `shifted` says
     /// whether a pivot was changed. `None` without a pattern, if the modified factorisation
-    /// breaks down ([`SparseCholesky::factorize_modified`] is not stable on strongly indefinite
-    /// matrices), if the direction does not descend (a non-finite solve included), or if the
+    /// meets a non-finite value ([`SparseCholesky::factorize_modified`]), if the direction
+    /// does not descend (a non-finite solve included), or if the
     /// modification outweighs the equation ([`MODIFIED_RESIDUAL_CAP`]); `adaptive` then
     /// projects.
     pub(crate) fn modified_direction(

@@ -204,6 +204,31 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
             times.len(),
             chol.factor_nnz()
         );
+        // The modified L D Lᵀ (`modification = "modified-cholesky"`) on the same matrix,
+        // Jacobi-scaled (the solver scales by the inertia; the cost is the same); the Hessian
+        // is positive definite, so no pivot moves.
+        let scaling: Vec<f64> = (0..n)
+            .map(|j| {
+                (col_ptr[j]..col_ptr[j + 1])
+                    .find(|&k| row_idx[k] == j)
+                    .map_or(1.0, |k| values[k].abs().sqrt().recip())
+            })
+            .collect();
+        let mut times = Vec::new();
+        for _ in 0..args.time {
+            let t = Instant::now();
+            if !chol.factorize_modified((col_ptr, row_idx, values), &scaling, 0.0, 1.0) {
+                bail!("the modified factorisation of the exported Hessian failed");
+            }
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        times.sort_by(f64::total_cmp);
+        say!(
+            "modified L D Lᵀ (Gill–Murray–Wright bound, same analysis): factor {:.2}/{:.2} ms (median/min of {})",
+            times[times.len() / 2],
+            times[0],
+            times.len()
+        );
     }
     Ok(())
 }
