@@ -1253,6 +1253,12 @@ fn export_hessian_times_the_ordering_asked_for() {
             .unwrap_or_else(|| panic!("no timing line in {text}"))
             .to_string();
         assert!(line.contains(&format!("supernodal, {ordering},")), "{line}");
+        // The bounded modified factorisation of the same (positive definite) matrix is timed
+        // too; the command fails if it does.
+        assert!(
+            text.lines().any(|l| l.starts_with("modified L D Lᵀ")),
+            "no modified factorisation line in {text}"
+        );
         let nnz: usize = line.rsplit(' ').next().unwrap().parse().unwrap();
         (nnz, std::fs::read(&out).unwrap())
     };
