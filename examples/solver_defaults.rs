@@ -17,9 +17,9 @@
 //! Variants are `[solver]` settings written as `hessian[+key=value…]`, e.g.
 //! `adaptive`, `projected`, `levenberg-marquardt`, `trust-region+preconditioner=shifted`,
 //! `projected+filter=absolute`. Scenes are `bench-32`, `bench-64`, `bench-81`,
-//! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth` (`bench-N`, `cloth-sphere-N`,
-//! `shell-sphere-N` at any resolution N), any other built-in
-//! by name, and any of them with every node raised by `dy` metres as `SCENE@dy`
+//! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth` (`bench-N`,
+//! `cloth-sphere-N` and `shell-sphere-N` at any resolution N), any other built-in by name,
+//! and any of them with every node raised by `dy` metres as `SCENE@dy`
 //! (`cloth-sphere-48@-0.001`): a cloth dropped onto a sphere is chaotic, 1 mm of height moves
 //! its iterations per step by 10–20 %, so compare variants over such an ensemble
 //! (`cloth-sphere-48@-0.001,cloth-sphere-48,cloth-sphere-48@0.001`). Hours on two cores for

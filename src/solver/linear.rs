@@ -12,14 +12,14 @@
 //! wrong anywhere the solve is the answer.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-
-use super::modified_ldlt::{gmw_bound, ModifiedLdlt, PivotRule};
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
+
+use super::modified_ldlt::{gmw_bound, ModifiedLdlt, PivotRule};
 
 /// Parallelism of the factorisation (sequential by default; the README's speed section says
 /// when threads pay).
@@ -232,7 +232,7 @@ impl SparseCholesky {
     /// alone: it bounds no entry of `L`, and on strongly indefinite matrices it broke down
     /// (N = 64 benchmark cloth's Hessian with `1.05 W` off its diagonal: a non-finite solve at
     /// `pivot = 10⁻² max Sᵢᵢ`; in the solver at N = 128, 22 breakdowns in 12 steps, each an
-    /// extra factorisation). Measured 2026-12-21, the bounded factor costs 1.0–1.3× faer's
+    /// extra factorisation). Measured 2026-12-21, the bounded factor costs 1.0–1.4× faer's
     /// `L Lᵀ` of the same matrix (`optistep export-hessian --time` prints both).
     ///
     /// With `D = W^{-1/2}` for a positive diagonal `W`, a threshold in `D A D`'s units is

@@ -86,6 +86,8 @@ pub(crate) struct ModifiedLdlt {
     update: Vec<f64>,
     /// a target supernode's local row of each row of `R`
     local: Vec<usize>,
+    /// `L D` of a panel's eliminated block, for the update of the rest of the panel
+    block: Vec<f64>,
 }
 
 impl ModifiedLdlt {
@@ -123,7 +125,7 @@ impl ModifiedLdlt {
             let nrows = w + m;
             let (_, tail) = factor.split_at_mut(val_ptr[s]);
             let (panel, later) = tail.split_at_mut(nrows * w);
-            changed += factor_panel(panel, nrows, w, rule, par)?;
+            changed += factor_panel(panel, nrows, w, rule, &mut self.block, par)?;
             if m == 0 {
                 continue;
             }
@@ -241,12 +243,13 @@ impl ModifiedLdlt {
 
 /// Eliminates the `nrows × w` column-major panel of one supernode in place under `rule`
 /// (its top `w × w` block becomes `D` and unit `L`, the rows below `L`), returning how many
-/// pivots were changed.
+/// pivots were changed. `block` is scratch.
 fn factor_panel(
     panel: &mut [f64],
     nrows: usize,
     w: usize,
     rule: PivotRule,
+    block: &mut Vec<f64>,
     par: Par,
 ) -> Result<usize, NonFinite> {
     let mut changed = 0;
@@ -287,7 +290,8 @@ fn factor_panel(
             let mut whole = MatMut::from_column_major_slice_mut(panel, nrows, w);
             let (done, mut rest) = whole.rb_mut().split_at_col_mut(j1);
             let l_block = done.rb().submatrix(j1, j0, nrows - j1, j1 - j0);
-            let mut scaled = faer::Mat::<f64>::zeros(w - j1, j1 - j0);
+            block.resize((w - j1) * (j1 - j0), 0.0);
+            let mut scaled = MatMut::from_column_major_slice_mut(block, w - j1, j1 - j0);
             for k in 0..j1 - j0 {
                 let d = done[(j0 + k, j0 + k)];
                 for i in 0..w - j1 {
@@ -298,7 +302,7 @@ fn factor_panel(
                 rest.rb_mut().subrows_mut(j1, nrows - j1),
                 Accum::Add,
                 l_block,
-                scaled.as_ref().transpose(),
+                scaled.rb().transpose(),
                 -1.0,
                 par,
             );

@@ -183,25 +183,20 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
             SparseCholesky::analyse_ordered(n, col_ptr, row_idx, Parallelism::Sequential, order)
                 .map_err(|e| anyhow::anyhow!(e))?;
         let analyse = t.elapsed().as_secs_f64() * 1e3;
-        let mut times = Vec::new();
-        for _ in 0..args.time {
-            let t = Instant::now();
+        let (median, min) = median_min_ms(args.time, || {
             if !chol.factorize(col_ptr, row_idx, values) {
                 bail!("the exported Hessian is not positive definite");
             }
-            times.push(t.elapsed().as_secs_f64() * 1e3);
-        }
+            Ok(())
+        })?;
         let mut rhs = vec![1.0; n];
         let t = Instant::now();
         chol.solve_in_place(&mut rhs);
         let solve = t.elapsed().as_secs_f64() * 1e3;
-        times.sort_by(f64::total_cmp);
         say!(
-            "faer (supernodal, {}, sequential): analyse {analyse:.2} ms, factor {:.2}/{:.2} ms (median/min of {}), solve {solve:.2} ms, nnz(L) {}",
+            "faer (supernodal, {}, sequential): analyse {analyse:.2} ms, factor {median:.2}/{min:.2} ms (median/min of {}), solve {solve:.2} ms, nnz(L) {}",
             ordering.name(),
-            times[times.len() / 2],
-            times[0],
-            times.len(),
+            args.time,
             chol.factor_nnz()
         );
         // The modified L D Lᵀ (`modification = "modified-cholesky"`) on the same matrix,
@@ -214,23 +209,30 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
                     .map_or(1.0, |k| values[k].abs().sqrt().recip())
             })
             .collect();
-        let mut times = Vec::new();
-        for _ in 0..args.time {
-            let t = Instant::now();
+        let (median, min) = median_min_ms(args.time, || {
             if !chol.factorize_modified((col_ptr, row_idx, values), &scaling, 0.0, 1.0) {
                 bail!("the modified factorisation of the exported Hessian failed");
             }
-            times.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-        times.sort_by(f64::total_cmp);
+            Ok(())
+        })?;
         say!(
-            "modified L D Lᵀ (Gill–Murray–Wright bound, same analysis): factor {:.2}/{:.2} ms (median/min of {})",
-            times[times.len() / 2],
-            times[0],
-            times.len()
+            "modified L D Lᵀ (Gill–Murray–Wright bound, same analysis): factor {median:.2}/{min:.2} ms (median/min of {})",
+            args.time
         );
     }
     Ok(())
+}
+
+/// The median and the least wall time of `runs ≥ 1` runs of `run`, in milliseconds.
+fn median_min_ms(runs: usize, mut run: impl FnMut() -> Result<()>) -> Result<(f64, f64)> {
+    let mut times = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let t = std::time::Instant::now();
+        run()?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok((times[times.len() / 2], times[0]))
 }
 
 fn write_mtx(
