@@ -13,7 +13,11 @@
 //! (default: the step with the most iterations) and `HESSIAN` a `[solver] hessian` value. One
 //! line per step comes first: iterations, factorisations and milliseconds.
 //! `ACCEPT_UNCONVERGED=1` in the environment keeps going past a step that reaches the cap
-//! (`on_unconverged = "accept"`), so that step can be traced.
+//! (`on_unconverged = "accept"`), so that step can be traced. `MODEL_FIDELITY=1` adds, per
+//! iteration, the trust-region ratio `ρ` of actual to predicted decrease and the energy term
+//! whose actual change strayed furthest from its second-order model (its actual change and
+//! model, J; [`optistep::solver::model_fidelity`]), and ends with those terms counted over the
+//! iterations of every step where `ρ < ½`: which term's nonlinearity limits the steps.
 //!
 //! On the benchmark cloth at N = 64 without the default hand-over to the trust region (a copy
 //! of `scenes/bench-cloth.toml` with `trust_region_after = 0`; step 30: 61 iterations) it shows
@@ -57,6 +61,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .apply(&mut scene.solver)?;
     }
     scene.solver.record_history = true;
+    let fidelity = std::env::var_os("MODEL_FIDELITY").is_some();
+    scene.solver.record_model_fidelity = fidelity;
     if std::env::var_os("ACCEPT_UNCONVERGED").is_some() {
         scene.solver.on_unconverged = optistep::solver::UnconvergedPolicy::Accept;
     }
@@ -89,7 +95,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.numeric_factorizations,
             s.status.name()
         );
-        println!(
+        print!(
             "{:>4} {:>10} {:>10} {:>9} {:>10} {:>6} {:>8} {:>9} {:>6} {:>18} {:>9}",
             "it",
             "|grad g|",
@@ -103,6 +109,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "exit",
             "radius"
         );
+        if fidelity {
+            print!(
+                "{:>6} {:>10} {:>10} {:>10}",
+                "rho", "worst", "actual", "model"
+            );
+        }
+        println!();
         let mut before = f64::NAN;
         for (k, r) in s.history.iter().enumerate() {
             // The history holds `g` after each iteration; the first decrease is unknown.
@@ -115,7 +128,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 Some((exit, radius)) => (exit.name(), format!("{radius:.3e}")),
                 None => ("-", "-".to_string()),
             };
-            println!(
+            print!(
                 "{:>4} {:>10.3e} {:>10.3e} {:>9.3e} {:>10} {:>6} {:>8.1e} {:>9.3e} {:>6} {:>18} {:>9}",
                 k + 1,
                 r.gradient_norm,
@@ -129,8 +142,72 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 exit,
                 radius
             );
+            if let Some(f) = s.model_fidelity.get(k).filter(|_| fidelity) {
+                // g's actual decrease falls short of the model's by the terms' summed gaps
+                // (the inertia is predicted exactly), so ρ = decrease / (decrease + Σ gap).
+                let gap: f64 = f.terms.iter().map(|t| t.gap()).sum();
+                let rho = (before - r.energy) / (before - r.energy + gap);
+                if let Some(w) = f.worst() {
+                    print!(
+                        " {:>6.3} {:>10} {:>10.3e} {:>10.3e}",
+                        rho, w.name, w.actual, w.model
+                    );
+                }
+            }
+            println!();
             before = r.energy;
         }
     }
+    if fidelity {
+        worst_terms(&steps);
+    }
     Ok(())
+}
+
+/// Over every step: the iterations whose model held poorly (`ρ < ½`), counted by the term
+/// with the largest gap between its actual change and its second-order model, and each term's
+/// share of the summed `|gap|` there.
+fn worst_terms(steps: &[optistep::solver::StepStats]) {
+    let mut count: Vec<(String, usize, f64)> = Vec::new();
+    let mut poor = 0;
+    for s in steps {
+        for (k, f) in s.model_fidelity.iter().enumerate().skip(1) {
+            let (Some(r), Some(prev)) = (s.history.get(k), s.history.get(k - 1)) else {
+                continue;
+            };
+            let decrease = prev.energy - r.energy;
+            let gap: f64 = f.terms.iter().map(|t| t.gap()).sum();
+            if decrease >= 0.5 * (decrease + gap) {
+                continue;
+            }
+            poor += 1;
+            for t in &f.terms {
+                let index = match count.iter().position(|(n, _, _)| *n == t.name) {
+                    Some(i) => i,
+                    None => {
+                        count.push((t.name.clone(), 0, 0.0));
+                        count.len() - 1
+                    }
+                };
+                count[index].2 += t.gap().abs();
+            }
+            if let Some(w) = f.worst() {
+                if let Some(c) = count.iter_mut().find(|(n, _, _)| *n == w.name) {
+                    c.1 += 1;
+                }
+            }
+        }
+    }
+    let total: f64 = count.iter().map(|c| c.2).sum();
+    println!(
+        "
+iterations with rho < 0.5 (all steps, the first of each step unknown): {poor}"
+    );
+    println!("{:>12} {:>8} {:>10}", "term", "worst in", "gap share");
+    for (name, n, g) in &count {
+        println!(
+            "{name:>12} {n:>8} {:>9.1}%",
+            100.0 * g / total.max(f64::MIN_POSITIVE)
+        );
+    }
 }

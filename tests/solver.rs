@@ -1013,3 +1013,59 @@ fn a_long_mixed_step_releases_the_carried_forces_after_eight_iterations() {
         }
     }
 }
+
+/// The per-term model fidelity is recorded for every accepted iteration, every term named.
+/// The inertia is quadratic, so an iteration's decrease of `g` falls short of its exact
+/// second-order model's by the terms' summed gaps: on the benchmark cloth's converging steps
+/// that shortfall is ≤ 5 % of the decrease (ρ ≥ 0.95; 2 % measured at iteration 2, 4e-4 at
+/// iteration 3), and shrinks faster than the decrease as the steps shorten (a gap of higher
+/// order). A model with a dropped ½ or a wrong curvature has a second-order gap and fails it.
+#[test]
+fn model_fidelity_is_recorded_and_holds_at_the_end_of_a_step() {
+    let (stats, _) = bench_cloth_run(16, 6, |s| s.record_model_fidelity = true);
+    for s in &stats {
+        assert_eq!(s.model_fidelity.len(), s.history.len(), "step {}", s.step);
+        let names: Vec<&str> = s.model_fidelity[0]
+            .terms
+            .iter()
+            .map(|t| t.name.as_str())
+            .collect();
+        assert!(
+            names.contains(&"springs") && names.contains(&"gravity"),
+            "{names:?}"
+        );
+        assert_eq!(
+            s.model_fidelity.last().unwrap().iteration,
+            s.newton_iterations
+        );
+        // (decrease of g, shortfall) per iteration after the first, above g's round-off.
+        let ratios: Vec<f64> = (1..s.history.len())
+            .filter_map(|k| {
+                let decrease = s.history[k - 1].energy - s.history[k].energy;
+                let gap: f64 = s.model_fidelity[k].terms.iter().map(|t| t.gap()).sum();
+                (decrease > 1e-10 * s.history[k].energy.abs()).then_some(gap.abs() / decrease)
+            })
+            .collect();
+        assert!(
+            ratios.iter().all(|&r| r <= 0.05),
+            "step {}: {ratios:?}",
+            s.step
+        );
+        assert!(
+            ratios.windows(2).all(|w| w[1] < 0.1 * w[0]),
+            "step {}: {ratios:?}",
+            s.step
+        );
+        // The first iteration's long step is where the springs' nonlinearity shows: from
+        // step 2 on their model is off by 2–5 % (2026-12-21), a gap no exact model has.
+        if s.step >= 2 {
+            let springs = &s.model_fidelity[0].terms[0];
+            assert_eq!(springs.name, "springs");
+            assert!(
+                springs.gap().abs() > 1e-3 * springs.actual.abs(),
+                "step {}: {springs:?}",
+                s.step
+            );
+        }
+    }
+}

@@ -257,6 +257,12 @@ pub trait Energy: Send + Sync {
         None
     }
 
+    /// The terms this one is a sum of, for per-term reports such as
+    /// [`crate::solver::model_fidelity`]; empty (the default) for a single term.
+    fn parts(&self) -> &[Box<dyn Energy>] {
+        &[]
+    }
+
     /// Wall time the term spent finding and sweeping contact pairs (broad phase and CCD) since
     /// the last call; the step reports it as `contact_ms`, a part of assembly and line search.
     /// Default: none.
@@ -434,6 +440,10 @@ impl Energy for EnergySet {
             changed |= t.stiffen(x);
         }
         changed
+    }
+
+    fn parts(&self) -> &[Box<dyn Energy>] {
+        &self.terms
     }
 
     fn take_contact_time(&self) -> std::time::Duration {

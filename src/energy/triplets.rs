@@ -18,6 +18,8 @@ enum Sink<'a> {
     },
     /// Accumulate a dense symmetric matrix over all DOFs (for derivative checks).
     Dense { n: usize, matrix: &'a mut [f64] },
+    /// Accumulate the quadratic form `vᵀHv` over all DOFs, without storing `H`.
+    Quadratic { v: &'a [f64], sum: f64 },
 }
 
 /// Receives the Hessian entries of energy terms.
@@ -73,6 +75,42 @@ impl<'a> HessianTriplets<'a> {
         }
     }
 
+    /// A sink that accumulates the quadratic form `vᵀHv` of the pushed Hessian over all DOFs,
+    /// fixed ones included (`identity` as for [`HessianTriplets::dense`]), read with
+    /// [`HessianTriplets::quadratic_form`]. It stores no matrix, so it serves any size.
+    ///
+    /// ```
+    /// use optistep::energy::HessianTriplets;
+    /// // H = [[2, 1], [1, 3]] pushed as its lower triangle; v = (1, −1): vᵀHv = 2 − 2 + 3.
+    /// let identity = HessianTriplets::identity_map(2);
+    /// let v = [1.0, -1.0];
+    /// let mut sink = HessianTriplets::quadratic(&identity, &v);
+    /// sink.push(0, 0, 2.0);
+    /// sink.push(1, 0, 1.0);
+    /// sink.push(1, 1, 3.0);
+    /// assert_eq!(sink.quadratic_form(), Some(3.0));
+    /// ```
+    pub fn quadratic(identity: &'a [u32], v: &'a [f64]) -> Self {
+        assert_eq!(
+            identity.len(),
+            v.len(),
+            "quadratic sink: v must have n entries"
+        );
+        Self {
+            full_to_free: identity,
+            sink: Sink::Quadratic { v, sum: 0.0 },
+            overflow: false,
+        }
+    }
+
+    /// `vᵀHv` accumulated by a [`HessianTriplets::quadratic`] sink; `None` for other sinks.
+    pub fn quadratic_form(&self) -> Option<f64> {
+        match &self.sink {
+            Sink::Quadratic { sum, .. } => Some(*sum),
+            _ => None,
+        }
+    }
+
     /// The map `k ↦ k` on `n` DOFs, for [`HessianTriplets::dense`].
     pub fn identity_map(n: usize) -> Vec<u32> {
         (0..n as u32).collect()
@@ -110,6 +148,12 @@ impl<'a> HessianTriplets<'a> {
                 if r != c {
                     matrix[c * *n + r] += value;
                 }
+            }
+            Sink::Quadratic { v, sum } => {
+                let (r, c) = (fr as usize, fc as usize);
+                // A lower entry stands for itself and its mirror above the diagonal.
+                let weight = if r == c { 1.0 } else { 2.0 };
+                *sum += weight * value * v[r] * v[c];
             }
         }
     }

@@ -21,6 +21,7 @@
 //! Potential Contact*, ACM TOG 39(4), 2020 (the step criterion).
 
 pub mod assembly;
+mod fidelity;
 mod incremental_potential;
 pub mod krylov;
 mod levenberg;
@@ -99,6 +100,7 @@ impl HessianStrategy {
         })
     }
 }
+pub use fidelity::{model_fidelity, IterationFidelity, TermFidelity};
 pub use incremental_potential::IncrementalPotential;
 pub use line_search::LineSearchKind;
 pub use linear::{Parallelism, Precision};
@@ -393,6 +395,10 @@ pub struct SolverSettings {
     pub max_step: Option<f64>,
     /// keep the per-iteration history in [`StepStats::history`] (default false)
     pub record_history: bool,
+    /// record each accepted iteration's per-term model fidelity in
+    /// [`StepStats::model_fidelity`] ([`model_fidelity`]; default false: it costs a gradient
+    /// and a Hessian quadratic form per term and iteration)
+    pub record_model_fidelity: bool,
     /// threads for the factorisation (default sequential)
     pub parallelism: Parallelism,
     /// Newton's starting point (default the predictor)
@@ -442,6 +448,7 @@ impl Default for SolverSettings {
             on_unconverged: UnconvergedPolicy::Error,
             max_step: None,
             record_history: false,
+            record_model_fidelity: false,
             parallelism: Parallelism::Sequential,
             initial_guess: InitialGuess::Predictor,
             refactor_after: 10,

@@ -993,6 +993,16 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         trust_region: trust.as_ref().map(|t| (t.step.exit, t.step.radius)),
                     });
                 }
+                if self.settings.record_model_fidelity {
+                    let terms = ip.with_full_step(y.as_slice(), d.as_slice(), |x, dx| {
+                        let step: Vec<f64> = dx.iter().map(|v| alpha * v).collect();
+                        super::model_fidelity(ip.energy(), x, &step)
+                    });
+                    self.stats.model_fidelity.push(super::IterationFidelity {
+                        iteration: self.stats.newton_iterations,
+                        terms,
+                    });
+                }
                 if levenberg {
                     // ρ at the accepted α, against the unshifted model.
                     if let Some(hd) = self.cache.hessian_times(&d) {

@@ -183,6 +183,9 @@ pub struct StepStats {
     pub timings: Timings,
     /// per-iteration history (if requested)
     pub history: Vec<IterationRecord>,
+    /// per-iteration, per-term model fidelity of the accepted steps (if requested:
+    /// [`super::SolverSettings::record_model_fidelity`])
+    pub model_fidelity: Vec<super::IterationFidelity>,
 }
 
 impl StepStats {
