@@ -11,7 +11,8 @@
 //! `SCENE` is a built-in name or a scene file (default `bench-cloth`), `RESOLUTION` its cloth
 //! resolution (default the scene's), `STEPS` a comma-separated list of step numbers to trace
 //! (default: the step with the most iterations) and `HESSIAN` a `[solver] hessian` value. One
-//! line per step comes first: iterations, factorisations and milliseconds.
+//! line per step comes first: iterations, factorisations, milliseconds and `‖∇g‖∞` where the
+//! step's last iteration began (a step that stopped far from stationary shows there).
 //! `ACCEPT_UNCONVERGED=1` in the environment keeps going past a step that reaches the cap
 //! (`on_unconverged = "accept"`), so that step can be traced. `MODEL_FIDELITY=1` adds, per
 //! iteration, the trust-region ratio `ρ` of actual to predicted decrease and the energy term
@@ -68,15 +69,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let mut sim = scene.simulation()?;
     let mut steps = Vec::with_capacity(scene.steps);
-    println!("{:>5} {:>5} {:>7} {:>9}", "step", "its", "factor", "ms");
+    println!(
+        "{:>5} {:>5} {:>7} {:>9} {:>10}",
+        "step", "its", "factor", "ms", "|grad g|"
+    );
     for _ in 0..scene.steps {
         let s = sim.step()?;
         println!(
-            "{:>5} {:>5} {:>7} {:>9.1}",
+            "{:>5} {:>5} {:>7} {:>9.1} {:>10.3e}",
             s.step,
             s.newton_iterations,
             s.numeric_factorizations,
-            1e3 * s.timings.total.as_secs_f64()
+            1e3 * s.timings.total.as_secs_f64(),
+            s.gradient_residual
         );
         steps.push(s);
     }

@@ -4,7 +4,10 @@
 //! tolerance and the default cap of 100 iterations (a step that hits it fails the variant on
 //! that scene), and the stability suite's verdicts under each variant. Per scene and variant:
 //! Newton iterations, factorisations (failed ones included) and milliseconds per step, the
-//! closest approach to a collider in units of d̂, and the total time. The default should be the
+//! closest approach to a collider in units of d̂, the median over steps of `‖∇g‖∞` where each
+//! step's last iteration began (a check that the variant converged rather than stopped: a
+//! near-singular preconditioner once passed `cloth-sphere`'s step-size test at 0.66 N, the
+//! default ending at 5e-6 N), and the total time. The default should be the
 //! variant with the least total time among those that converge everywhere and keep every
 //! stability verdict of the current default.
 //!
@@ -124,7 +127,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(str::to_string)
         .collect();
     println!(
-        "{:<34} {:<23} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9}  outcome",
+        "{:<34} {:<23} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9} {:>9}  outcome",
         "variant",
         "scene",
         "its/step",
@@ -133,7 +136,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "inner/st",
         "max its",
         "ms/step",
-        "gap/d̂"
+        "gap/d̂",
+        "|∇g| end"
     );
     for v in &variants {
         let mut total = 0.0;
@@ -147,6 +151,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let (mut its, mut fact, mut worst) = (0usize, 0usize, 0usize);
             let (mut solves, mut inner) = (0usize, 0usize);
             let mut gap = f64::INFINITY;
+            // `‖∇g‖∞` where each step's last iteration began: a variant that stops early on a
+            // step-size test it fooled (a near-singular preconditioner did, 2026-12-21) shows
+            // here as a median far above the default's.
+            let mut last_gradient = Vec::new();
             let mut outcome = "converged".to_string();
             let start = Instant::now();
             let mut done = 0;
@@ -158,6 +166,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         solves += st.solves;
                         inner += st.inner_iterations;
                         worst = worst.max(st.newton_iterations);
+                        last_gradient.push(st.gradient_residual);
                         if let StepStatus::Unconverged(why) = &st.status {
                             outcome = format!("step {} unconverged: {why}", st.step);
                         }
@@ -178,8 +187,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 failed.push(name.clone());
             }
             let n = done.max(1) as f64;
+            last_gradient.sort_by(f64::total_cmp);
+            let median_gradient = last_gradient
+                .get(last_gradient.len() / 2)
+                .copied()
+                .unwrap_or(f64::NAN);
             println!(
-                "{:<34} {:<23} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9} {:>10.1} {:>9.2e}  {}",
+                "{:<34} {:<23} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9} {:>10.1} {:>9.2e} {:>9.2e}  {}",
                 v,
                 name,
                 its as f64 / n,
@@ -189,6 +203,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 worst,
                 1e3 * wall / n,
                 gap / s.contact.distance,
+                median_gradient,
                 outcome
             );
         }
