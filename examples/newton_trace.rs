@@ -148,10 +148,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 radius
             );
             if let Some(f) = s.model_fidelity.get(k).filter(|_| fidelity) {
-                // g's actual decrease falls short of the model's by the terms' summed gaps
-                // (the inertia is predicted exactly), so ρ = decrease / (decrease + Σ gap).
-                let gap: f64 = f.terms.iter().map(|t| t.gap()).sum();
-                let rho = (before - r.energy) / (before - r.energy + gap);
+                let decrease = before - r.energy;
+                let rho = decrease / (decrease + f.shortfall());
                 if let Some(w) = f.worst() {
                     print!(
                         " {:>6.3} {:>10} {:>10.3e} {:>10.3e}",
@@ -181,8 +179,7 @@ fn worst_terms(steps: &[optistep::solver::StepStats]) {
                 continue;
             };
             let decrease = prev.energy - r.energy;
-            let gap: f64 = f.terms.iter().map(|t| t.gap()).sum();
-            if decrease >= 0.5 * (decrease + gap) {
+            if decrease >= 0.5 * (decrease + f.shortfall()) {
                 continue;
             }
             poor += 1;
@@ -204,10 +201,7 @@ fn worst_terms(steps: &[optistep::solver::StepStats]) {
         }
     }
     let total: f64 = count.iter().map(|c| c.2).sum();
-    println!(
-        "
-iterations with rho < 0.5 (all steps, the first of each step unknown): {poor}"
-    );
+    println!("\niterations with rho < 0.5 (all steps, the first of each step unknown): {poor}");
     println!("{:>12} {:>8} {:>10}", "term", "worst in", "gap share");
     for (name, n, g) in &count {
         println!(

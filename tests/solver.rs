@@ -1042,8 +1042,8 @@ fn model_fidelity_is_recorded_and_holds_at_the_end_of_a_step() {
         let ratios: Vec<f64> = (1..s.history.len())
             .filter_map(|k| {
                 let decrease = s.history[k - 1].energy - s.history[k].energy;
-                let gap: f64 = s.model_fidelity[k].terms.iter().map(|t| t.gap()).sum();
-                (decrease > 1e-10 * s.history[k].energy.abs()).then_some(gap.abs() / decrease)
+                let shortfall = s.model_fidelity[k].shortfall();
+                (decrease > 1e-10 * s.history[k].energy.abs()).then_some(shortfall.abs() / decrease)
             })
             .collect();
         assert!(

@@ -45,6 +45,13 @@ pub struct IterationFidelity {
 }
 
 impl IterationFidelity {
+    /// The terms' summed gaps: how much less `g` fell than its exact second-order model said
+    /// (the inertia is predicted exactly), so the model's ratio of actual to predicted
+    /// decrease is `ρ = decrease / (decrease + shortfall)`.
+    pub fn shortfall(&self) -> f64 {
+        self.terms.iter().map(TermFidelity::gap).sum()
+    }
+
     /// The term with the largest `|gap|`, if any.
     pub fn worst(&self) -> Option<&TermFidelity> {
         self.terms
@@ -175,5 +182,8 @@ mod tests {
             terms,
         };
         assert_eq!(it.worst().map(|t| t.name.as_str()), Some("springs"));
+        // Gravity is linear, so the shortfall is the spring's gap alone.
+        assert!(it.terms[0].gap() > 0.0);
+        assert_relative_eq!(it.shortfall(), it.terms[0].gap(), max_relative = 1e-12);
     }
 }

@@ -994,9 +994,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     });
                 }
                 if self.settings.record_model_fidelity {
-                    let terms = ip.with_full_step(y.as_slice(), d.as_slice(), |x, dx| {
-                        let step: Vec<f64> = dx.iter().map(|v| alpha * v).collect();
-                        super::model_fidelity(ip.energy(), x, &step)
+                    let step = &d * alpha;
+                    let terms = ip.with_full_step(y.as_slice(), step.as_slice(), |x, dx| {
+                        super::model_fidelity(ip.energy(), x, dx)
                     });
                     self.stats.model_fidelity.push(super::IterationFidelity {
                         iteration: self.stats.newton_iterations,
