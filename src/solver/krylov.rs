@@ -57,12 +57,35 @@ pub struct Step {
     pub curvature: f64,
     /// the final relative residual `‖r‖_{P⁻¹} / ‖g‖_{P⁻¹}`
     pub relative_residual: f64,
+    /// the model's gradient at `p`, `r = g + Hp` (by the recurrence)
+    pub residual: Vec<f64>,
+    /// `P⁻¹r` at a [`Exit::Converged`] exit (empty at the others): with `P ≈ H`, minus the
+    /// step's distance `−H⁻¹r` to the model's minimiser
+    pub preconditioned_residual: Vec<f64>,
 }
 
 impl Step {
     /// The model's value `m(p) = gᵀp + ½ pᵀHp` (negative: a decrease).
     pub fn model(&self) -> f64 {
         self.slope + 0.5 * self.curvature
+    }
+
+    /// At a [`Exit::Converged`] exit, `p − P⁻¹r`: the estimate of the model's minimiser
+    /// `−H⁻¹g` that one more preconditioned Richardson step gives. Its error is
+    /// `P⁻¹(P − H)(p − p*)`: small when `P ≈ H`, and large — so a step-size test on it
+    /// fails — when `P` has a near-null mode CG's residual test was fooled by (a residual that
+    /// has fallen in the `P⁻¹`-norm because its component along that mode has, while the rest
+    /// of it has not). `None` at the other exits.
+    pub fn newton_estimate(&self) -> Option<Vec<f64>> {
+        (self.exit == Exit::Converged && self.preconditioned_residual.len() == self.p.len()).then(
+            || {
+                self.p
+                    .iter()
+                    .zip(&self.preconditioned_residual)
+                    .map(|(p, z)| p - z)
+                    .collect()
+            },
+        )
     }
 
     /// The model's value at `αp`.
@@ -138,22 +161,27 @@ pub fn steihaug(
         ..limits
     };
     let radius_used = limits.radius;
-    let finish = |p: Vec<f64>, exit, iterations, pp: f64, slope, curvature, rz: f64| Step {
-        p,
-        radius: radius_used,
-        exit,
-        iterations,
-        norm: pp.max(0.0).sqrt(),
-        slope,
-        curvature,
-        relative_residual: if rz0 > 0.0 {
-            (rz.max(0.0) / rz0).sqrt()
-        } else {
-            0.0
-        },
-    };
+    let finish =
+        |p: Vec<f64>, r: Vec<f64>, exit, iterations, pp: f64, slope, curvature, rz: f64| Step {
+            p,
+            radius: radius_used,
+            exit,
+            iterations,
+            norm: pp.max(0.0).sqrt(),
+            slope,
+            curvature,
+            relative_residual: if rz0 > 0.0 {
+                (rz.max(0.0) / rz0).sqrt()
+            } else {
+                0.0
+            },
+            residual: r,
+            preconditioned_residual: Vec::new(),
+        };
     if rz0 <= 0.0 || !rz0.is_finite() {
-        return finish(p, Exit::Converged, 0, 0.0, 0.0, 0.0, rz);
+        let mut step = finish(p, r, Exit::Converged, 0, 0.0, 0.0, 0.0, rz);
+        step.preconditioned_residual = z;
+        return step;
     }
     let target = limits.forcing * limits.forcing * rz0;
     while iterations < limits.max_iterations {
@@ -175,11 +203,16 @@ pub fn steihaug(
             for (pi, di) in p.iter_mut().zip(&d) {
                 *pi += tau * di;
             }
+            for (ri, hi) in r.iter_mut().zip(&hd) {
+                *ri += tau * hi;
+            }
+
             slope += tau * gd;
             curvature += 2.0 * tau * phd + tau * tau * dhd;
             let pp_new = pp + 2.0 * tau * pd + tau * tau * dd;
             return finish(
                 p,
+                r,
                 Exit::NegativeCurvature,
                 iterations,
                 pp_new,
@@ -195,10 +228,23 @@ pub fn steihaug(
             for (pi, di) in p.iter_mut().zip(&d) {
                 *pi += tau * di;
             }
+            for (ri, hi) in r.iter_mut().zip(&hd) {
+                *ri += tau * hi;
+            }
+
             slope += tau * gd;
             curvature += 2.0 * tau * phd + tau * tau * dhd;
             let pp_new = pp + 2.0 * tau * pd + tau * tau * dd;
-            return finish(p, Exit::Boundary, iterations, pp_new, slope, curvature, rz);
+            return finish(
+                p,
+                r,
+                Exit::Boundary,
+                iterations,
+                pp_new,
+                slope,
+                curvature,
+                rz,
+            );
         }
         for (pi, di) in p.iter_mut().zip(&d) {
             *pi += alpha * di;
@@ -212,8 +258,9 @@ pub fn steihaug(
         precondition(&r, &mut z);
         let rz_next = dot(&r, &z);
         if rz_next <= target {
-            return finish(
+            let mut step = finish(
                 p,
+                r,
                 Exit::Converged,
                 iterations,
                 pp,
@@ -221,6 +268,8 @@ pub fn steihaug(
                 curvature,
                 rz_next,
             );
+            step.preconditioned_residual = z;
+            return step;
         }
         let beta = rz_next / rz;
         rz = rz_next;
@@ -230,7 +279,7 @@ pub fn steihaug(
             *di = -zi + beta * *di;
         }
     }
-    finish(p, Exit::Capped, iterations, pp, slope, curvature, rz)
+    finish(p, r, Exit::Capped, iterations, pp, slope, curvature, rz)
 }
 
 #[cfg(test)]
@@ -337,5 +386,87 @@ mod tests {
         assert!(l.iterations < t.iterations);
         assert!(l.relative_residual <= 0.5);
         assert!(t.relative_residual <= 1e-10);
+    }
+
+    /// The residual is `g + Hp` at every exit, and the estimate `p − P⁻¹r` is the model's
+    /// minimiser to second order: with `P = H + δE` its error is `P⁻¹(P − H)` times `p`'s.
+    #[test]
+    fn the_newton_estimate_is_second_order_in_the_preconditioners_error() {
+        let b = DMatrix::from_fn(6, 6, |i, j| ((i * 5 + j * 3) % 7) as f64 - 3.0);
+        let a = &b * b.transpose() + DMatrix::identity(6, 6);
+        let e = DMatrix::from_fn(6, 6, |i, j| if i == j { 1.0 + i as f64 } else { 0.0 });
+        let p_inv = (&a + &e * 0.05).try_inverse().unwrap();
+        let precondition = |r: &[f64], out: &mut [f64]| {
+            out.copy_from_slice((&p_inv * DVector::from_column_slice(r)).as_slice());
+        };
+        let g: Vec<f64> = (0..6).map(|i| (i as f64 * 0.7).cos()).collect();
+        let newton = -a.clone().try_inverse().unwrap() * DVector::from_column_slice(&g);
+        let limits = Limits {
+            radius: 1e6,
+            forcing: 0.1,
+            max_iterations: 20,
+            min_radius: 0.0,
+        };
+        let s = steihaug(apply(&a), precondition, &g, limits);
+        assert_eq!(s.exit, Exit::Converged);
+        let p = DVector::from_column_slice(&s.p);
+        let r = DVector::from_column_slice(&g) + &a * &p;
+        assert!((DVector::from_column_slice(&s.residual) - &r).amax() < 1e-12);
+        let estimate = DVector::from_vec(s.newton_estimate().unwrap());
+        let (error, estimate_error) = ((&p - &newton).norm(), (&estimate - &newton).norm());
+        assert!(
+            error > 1e-6,
+            "CG solved too well to test anything: {error:e}"
+        );
+        // ‖P⁻¹(P − H)‖ ≤ 0.05 · 6 / 1 = 0.3 here.
+        assert!(
+            estimate_error <= 0.3 * error,
+            "{estimate_error:e} vs {error:e}"
+        );
+        // Only a converged exit has one.
+        let short = Limits {
+            radius: 1e-3,
+            ..limits
+        };
+        let b = steihaug(apply(&a), precondition, &g, short);
+        assert_eq!((b.exit, b.newton_estimate()), (Exit::Boundary, None));
+        let r = DVector::from_column_slice(&g) + &a * DVector::from_column_slice(&b.p);
+        assert!((DVector::from_column_slice(&b.residual) - &r).amax() < 1e-12);
+    }
+
+    /// A preconditioner with a near-null mode on one DOF fools the residual test: the first
+    /// iteration removes the residual along that mode, which dominated its `P⁻¹`-norm, so CG
+    /// reports convergence after moving that DOF alone, by a hundredth of the Newton step.
+    /// The Newton estimate is not fooled: it is nowhere near that short step.
+    #[test]
+    fn a_near_null_preconditioner_fools_the_residual_test_but_not_the_newton_estimate() {
+        let n = 50;
+        // H = I, so the Newton step is −g; P⁻¹ = diag(10¹², 1, …).
+        let hessian = |v: &[f64], out: &mut [f64]| out.copy_from_slice(v);
+        let precondition = |r: &[f64], out: &mut [f64]| {
+            out.copy_from_slice(r);
+            out[0] *= 1e12;
+        };
+        let mut g = vec![1.0; n];
+        g[0] = 1e-2;
+        let limits = Limits {
+            radius: f64::INFINITY,
+            forcing: 1e-3,
+            max_iterations: 100,
+            min_radius: 0.0,
+        };
+        let s = steihaug(hessian, precondition, &g, limits);
+        assert_eq!((s.exit, s.iterations), (Exit::Converged, 1));
+        assert!(s.relative_residual < 1e-3);
+        // The step: the first DOF's Newton component, nothing else (the Newton step is 1).
+        let longest = s.p.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!((longest - 1e-2).abs() < 1e-6, "{longest:e}");
+        // The estimate: at least the Newton step's length everywhere but the first DOF.
+        let estimate = s.newton_estimate().unwrap();
+        assert!(
+            estimate[1..].iter().all(|v| (v + 1.0).abs() < 1e-6),
+            "{:?}",
+            &estimate[..3]
+        );
     }
 }

@@ -450,6 +450,26 @@ impl NewtonCache {
         (slope < 0.0 && slope.is_finite()).then(|| DVector::from_column_slice(&self.rhs))
     }
 
+    /// The estimate `d − P⁻¹(H d + ∇g)` of the exact Newton step `−H⁻¹∇g` from a direction
+    /// `d` solved with the shifted factor `P = H + μM` (or a subspace step from it) and the
+    /// stored unshifted `H`: one product and one solve. Its error is
+    /// `P⁻¹(P − H)(d − d_N)`, second order in the shift and in `d`'s own error. `None`
+    /// without a factor.
+    pub(crate) fn shifted_newton_estimate(
+        &mut self,
+        grad: &DVector<f64>,
+        d: &DVector<f64>,
+        stats: &mut StepStats,
+    ) -> Option<DVector<f64>> {
+        let mut r = self.hessian_times(d)? + grad;
+        let chol = self.cholesky.as_mut().filter(|c| c.is_factored())?;
+        let t = Instant::now();
+        chol.solve_in_place(r.as_mut_slice());
+        stats.solves += 1;
+        stats.timings.solve += t.elapsed();
+        Some(d - r)
+    }
+
     /// `H v` with the stored (unshifted) Hessian, `None` before the first assembly.
     fn hessian_times(&self, v: &DVector<f64>) -> Option<DVector<f64>> {
         let pattern = self.pattern.as_ref()?;
@@ -944,7 +964,30 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 && t.step.relative_residual <= super::trust_region::ETA_NEAR
         });
         if residual < self.settings.tolerance && newton_like {
-            self.step_converged = true;
+            // The test is of the exact Newton step; a direction solved inexactly (CG) or with
+            // a shifted matrix passes only if the preconditioned estimate of that step,
+            // `d − P⁻¹(Hd + ∇g)`, passes too. Without this a preconditioner with a near-null
+            // mode on one node fooled it: CG "converged" in the `P⁻¹`-norm after one
+            // iteration, moving that node by micrometres while `‖∇g‖∞` stayed 0.66 N
+            // (`cloth-sphere`, 2026-12-21). On every built-in scene under the defaults the
+            // estimate passed wherever the step did (its largest `‖P⁻¹r‖∞ / ‖d‖∞`: 0.46, on
+            // `stiff-cloth-1000`), so it costs them nothing.
+            let estimate = match trust.as_ref() {
+                Some(t) => t.step.newton_estimate().map(DVector::from_vec),
+                None if self.cache.shifted && !chord_used => {
+                    self.cache
+                        .shifted_newton_estimate(&grad, &d, &mut self.stats)
+                }
+                None => None,
+            };
+            let confirmed = estimate.map_or(true, |e| {
+                e.amax() * self.position_scale / self.h < self.settings.tolerance
+            });
+            if confirmed {
+                self.step_converged = true;
+            } else {
+                self.stats.unconfirmed_convergence += 1;
+            }
         }
 
         let t = Instant::now();
@@ -1262,5 +1305,43 @@ mod tests {
             ..cache_with(a)
         };
         assert_eq!(plain.subspace_direction(&g, &d, Some(&s)), None);
+    }
+
+    /// The estimate of the Newton step from a shifted direction is the identity
+    /// `d − P⁻¹(Hd + g) = d_N + P⁻¹(P − H)(d − d_N)`, `P = H + μI`: its error is the shifted
+    /// direction's, multiplied by `μ P⁻¹`.
+    #[test]
+    fn a_shifted_directions_newton_estimate_is_second_order_in_the_shift() {
+        let a = [[4.0, 1.0, 0.0], [1.0, 3.0, 0.5], [0.0, 0.5, 0.2]];
+        let mut cache = cache_with(a);
+        let mu = 0.1;
+        let pattern = cache.pattern.clone().unwrap();
+        let mut shifted = cache.values.clone();
+        for &k in &pattern.diagonal {
+            shifted[k as usize] += mu;
+        }
+        let chol = cache.cholesky.as_mut().unwrap();
+        assert!(chol.factorize(&pattern.col_ptr, &pattern.row_idx, &shifted));
+        let h = nalgebra::Matrix3::from_fn(|i, j| a[i][j]);
+        let p = h + nalgebra::Matrix3::identity() * mu;
+        let g = nalgebra::Vector3::new(1.0, -2.0, 0.3);
+        let newton = -h.try_inverse().unwrap() * g;
+        let d = -p.try_inverse().unwrap() * g;
+        let mut stats = StepStats::default();
+        let estimate = cache
+            .shifted_newton_estimate(
+                &DVector::from_column_slice(g.as_slice()),
+                &DVector::from_column_slice(d.as_slice()),
+                &mut stats,
+            )
+            .unwrap();
+        let expected = newton + p.try_inverse().unwrap() * (d - newton) * mu;
+        for k in 0..3 {
+            assert_relative_eq!(estimate[k], expected[k], max_relative = 1e-10);
+        }
+        // A real improvement here: the soft third mode is damped by the shift.
+        let error = |v: &[f64]| (nalgebra::Vector3::from_column_slice(v) - newton).norm();
+        assert!(error(estimate.as_slice()) < 0.5 * error(d.as_slice()));
+        assert_eq!(stats.solves, 1);
     }
 }

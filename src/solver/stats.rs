@@ -171,6 +171,9 @@ pub struct StepStats {
     pub line_search_failures: usize,
     /// Newton iterates at which a term stiffened (a barrier's `κ` doubled)
     pub stiffenings: usize,
+    /// iterations whose direction passed the step-size test while the preconditioned estimate
+    /// of the exact Newton step did not, so the step went on (inexact or shifted directions)
+    pub unconfirmed_convergence: usize,
     /// whether a Hessian was assembled at all
     pub hessian_assembled: bool,
     /// final `‖Δx‖∞ / h`, m/s
@@ -191,7 +194,7 @@ pub struct StepStats {
 impl StepStats {
     /// Every counter of the step by its field name, in the order `stats.csv` and Python's
     /// statistics list them: the one list both are written from.
-    pub fn counts(&self) -> [(&'static str, usize); 16] {
+    pub fn counts(&self) -> [(&'static str, usize); 17] {
         [
             ("newton_iterations", self.newton_iterations),
             ("ls_evaluations", self.ls_evaluations),
@@ -209,6 +212,7 @@ impl StepStats {
             ("non_finite_trials", self.non_finite_trials),
             ("line_search_failures", self.line_search_failures),
             ("stiffenings", self.stiffenings),
+            ("unconfirmed_convergence", self.unconfirmed_convergence),
         ]
     }
 }
