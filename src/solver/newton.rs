@@ -451,7 +451,8 @@ impl NewtonCache {
     }
 
     /// The estimate `d − P⁻¹(H d + ∇g)` of the exact Newton step `−H⁻¹∇g` from a direction
-    /// `d` solved with the shifted factor `P = H + μM` (or a subspace step from it) and the
+    /// `d` solved with the shifted factor `P = H + μM` (or a subspace step from it, or a
+    /// Levenberg–Marquardt factor `H + λW`, or a modified Cholesky factor) and the
     /// stored unshifted `H`: one product and one solve. Its error is
     /// `P⁻¹(P − H)(d − d_N)`, second order in the shift and in `d`'s own error. `None`
     /// without a factor.
@@ -974,10 +975,10 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             // `stiff-cloth-1000`), so it costs them nothing.
             let estimate = match trust.as_ref() {
                 Some(t) => t.step.newton_estimate().map(DVector::from_vec),
-                None if self.cache.shifted && !chord_used => {
-                    self.cache
-                        .shifted_newton_estimate(&grad, &d, &mut self.stats)
-                }
+                // A Levenberg–Marquardt direction is a shifted one too: `(H + λW) d = −∇g`.
+                None if (self.cache.shifted || levenberg) && !chord_used => self
+                    .cache
+                    .shifted_newton_estimate(&grad, &d, &mut self.stats),
                 None => None,
             };
             let confirmed = estimate.map_or(true, |e| {
