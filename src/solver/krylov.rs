@@ -59,8 +59,8 @@ pub struct Step {
     pub relative_residual: f64,
     /// the model's gradient at `p`, `r = g + Hp` (by the recurrence)
     pub residual: Vec<f64>,
-    /// `P⁻¹r` at a [`Exit::Converged`] exit (empty at the others): with `P ≈ H`, minus the
-    /// step's distance `−H⁻¹r` to the model's minimiser
+    /// `P⁻¹r` at a [`Exit::Converged`] exit (empty at the others): with `P ≈ H` it
+    /// approximates `H⁻¹r = p − p*`, how far `p` is from the model's minimiser `p*`
     pub preconditioned_residual: Vec<f64>,
 }
 
@@ -206,7 +206,6 @@ pub fn steihaug(
             for (ri, hi) in r.iter_mut().zip(&hd) {
                 *ri += tau * hi;
             }
-
             slope += tau * gd;
             curvature += 2.0 * tau * phd + tau * tau * dhd;
             let pp_new = pp + 2.0 * tau * pd + tau * tau * dd;
@@ -231,7 +230,6 @@ pub fn steihaug(
             for (ri, hi) in r.iter_mut().zip(&hd) {
                 *ri += tau * hi;
             }
-
             slope += tau * gd;
             curvature += 2.0 * tau * phd + tau * tau * dhd;
             let pp_new = pp + 2.0 * tau * pd + tau * tau * dd;
