@@ -57,8 +57,6 @@ pub struct Step {
     pub curvature: f64,
     /// the final relative residual `‖r‖_{P⁻¹} / ‖g‖_{P⁻¹}`
     pub relative_residual: f64,
-    /// the model's gradient at `p`, `r = g + Hp` (by the recurrence)
-    pub residual: Vec<f64>,
     /// `P⁻¹r` at a [`Exit::Converged`] exit (empty at the others): with `P ≈ H` it
     /// approximates `H⁻¹r = p − p*`, how far `p` is from the model's minimiser `p*`
     pub preconditioned_residual: Vec<f64>,
@@ -161,25 +159,23 @@ pub fn steihaug(
         ..limits
     };
     let radius_used = limits.radius;
-    let finish =
-        |p: Vec<f64>, r: Vec<f64>, exit, iterations, pp: f64, slope, curvature, rz: f64| Step {
-            p,
-            radius: radius_used,
-            exit,
-            iterations,
-            norm: pp.max(0.0).sqrt(),
-            slope,
-            curvature,
-            relative_residual: if rz0 > 0.0 {
-                (rz.max(0.0) / rz0).sqrt()
-            } else {
-                0.0
-            },
-            residual: r,
-            preconditioned_residual: Vec::new(),
-        };
+    let finish = |p: Vec<f64>, exit, iterations, pp: f64, slope, curvature, rz: f64| Step {
+        p,
+        radius: radius_used,
+        exit,
+        iterations,
+        norm: pp.max(0.0).sqrt(),
+        slope,
+        curvature,
+        relative_residual: if rz0 > 0.0 {
+            (rz.max(0.0) / rz0).sqrt()
+        } else {
+            0.0
+        },
+        preconditioned_residual: Vec::new(),
+    };
     if rz0 <= 0.0 || !rz0.is_finite() {
-        let mut step = finish(p, r, Exit::Converged, 0, 0.0, 0.0, 0.0, rz);
+        let mut step = finish(p, Exit::Converged, 0, 0.0, 0.0, 0.0, rz);
         step.preconditioned_residual = z;
         return step;
     }
@@ -203,15 +199,11 @@ pub fn steihaug(
             for (pi, di) in p.iter_mut().zip(&d) {
                 *pi += tau * di;
             }
-            for (ri, hi) in r.iter_mut().zip(&hd) {
-                *ri += tau * hi;
-            }
             slope += tau * gd;
             curvature += 2.0 * tau * phd + tau * tau * dhd;
             let pp_new = pp + 2.0 * tau * pd + tau * tau * dd;
             return finish(
                 p,
-                r,
                 Exit::NegativeCurvature,
                 iterations,
                 pp_new,
@@ -227,22 +219,10 @@ pub fn steihaug(
             for (pi, di) in p.iter_mut().zip(&d) {
                 *pi += tau * di;
             }
-            for (ri, hi) in r.iter_mut().zip(&hd) {
-                *ri += tau * hi;
-            }
             slope += tau * gd;
             curvature += 2.0 * tau * phd + tau * tau * dhd;
             let pp_new = pp + 2.0 * tau * pd + tau * tau * dd;
-            return finish(
-                p,
-                r,
-                Exit::Boundary,
-                iterations,
-                pp_new,
-                slope,
-                curvature,
-                rz,
-            );
+            return finish(p, Exit::Boundary, iterations, pp_new, slope, curvature, rz);
         }
         for (pi, di) in p.iter_mut().zip(&d) {
             *pi += alpha * di;
@@ -258,7 +238,6 @@ pub fn steihaug(
         if rz_next <= target {
             let mut step = finish(
                 p,
-                r,
                 Exit::Converged,
                 iterations,
                 pp,
@@ -277,7 +256,7 @@ pub fn steihaug(
             *di = -zi + beta * *di;
         }
     }
-    finish(p, r, Exit::Capped, iterations, pp, slope, curvature, rz)
+    finish(p, Exit::Capped, iterations, pp, slope, curvature, rz)
 }
 
 #[cfg(test)]
@@ -386,8 +365,8 @@ mod tests {
         assert!(t.relative_residual <= 1e-10);
     }
 
-    /// The residual is `g + Hp` at every exit, and the estimate `p − P⁻¹r` is the model's
-    /// minimiser to second order: with `P = H + δE` its error is `P⁻¹(P − H)` times `p`'s.
+    /// The estimate `p − P⁻¹r` is the model's minimiser to second order: with `P = H + δE`
+    /// its error is `P⁻¹(P − H)` times `p`'s.
     #[test]
     fn the_newton_estimate_is_second_order_in_the_preconditioners_error() {
         let b = DMatrix::from_fn(6, 6, |i, j| ((i * 5 + j * 3) % 7) as f64 - 3.0);
@@ -408,8 +387,6 @@ mod tests {
         let s = steihaug(apply(&a), precondition, &g, limits);
         assert_eq!(s.exit, Exit::Converged);
         let p = DVector::from_column_slice(&s.p);
-        let r = DVector::from_column_slice(&g) + &a * &p;
-        assert!((DVector::from_column_slice(&s.residual) - &r).amax() < 1e-12);
         let estimate = DVector::from_vec(s.newton_estimate().unwrap());
         let (error, estimate_error) = ((&p - &newton).norm(), (&estimate - &newton).norm());
         assert!(
@@ -428,8 +405,6 @@ mod tests {
         };
         let b = steihaug(apply(&a), precondition, &g, short);
         assert_eq!((b.exit, b.newton_estimate()), (Exit::Boundary, None));
-        let r = DVector::from_column_slice(&g) + &a * DVector::from_column_slice(&b.p);
-        assert!((DVector::from_column_slice(&b.residual) - &r).amax() < 1e-12);
     }
 
     /// A preconditioner with a near-null mode on one DOF fools the residual test: the first

@@ -954,8 +954,11 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         };
         self.stats.timings.line_search += t.elapsed();
 
+        // `‖Δx‖∞ / h` of a step in the free DOFs' units: the convergence test's measure.
+        let (scale, h) = (self.position_scale, self.h);
+        let step_residual = |v: &DVector<f64>| v.amax() * scale / h;
         let dnorm = d.amax();
-        let residual = dnorm * self.position_scale / self.h;
+        let residual = step_residual(&d);
         self.stats.step_residual = residual;
         // A trust-region step is a Newton step only when CG converged inside the region to a
         // small residual; a step cut at the boundary or loosely solved is no test of
@@ -981,9 +984,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     .shifted_newton_estimate(&grad, &d, &mut self.stats),
                 None => None,
             };
-            let confirmed = estimate.map_or(true, |e| {
-                e.amax() * self.position_scale / self.h < self.settings.tolerance
-            });
+            let confirmed = estimate.map_or(true, |e| step_residual(&e) < self.settings.tolerance);
             if confirmed {
                 self.step_converged = true;
             } else {

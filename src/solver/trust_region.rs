@@ -371,7 +371,6 @@ mod tests {
             slope: -1.5 * predicted,
             curvature: predicted,
             relative_residual: 0.5,
-            residual: vec![0.0],
             preconditioned_residual: Vec::new(),
         };
         let p = DVector::from_column_slice(&step.p);
