@@ -1050,8 +1050,8 @@ fn every_setting_has_a_validated_flag() {
         ("--refactor-after", "0", "--refactor-after: must be > 0"),
         (
             "--inner-tolerance",
-            "1.5",
-            "--inner-tolerance: must be in (0, 1)",
+            "0.5",
+            "--inner-tolerance: must be in (0, 0.1] (the largest forcing term), got 0.5",
         ),
         ("--filter", "round", "--filter: unknown filter `round`"),
         ("--warm-start", "-1", "--warm-start: must be >= 0"),

@@ -1069,3 +1069,116 @@ fn model_fidelity_is_recorded_and_holds_at_the_end_of_a_step() {
         }
     }
 }
+
+/// Every value a setting accepts runs, and the first value past each numeric bound is refused
+/// by name: a bound that validation and the solver disagree on shows here — an
+/// `inner_tolerance` of 0.5 once passed validation (then `(0, 1)`) and panicked in the forcing
+/// term's `clamp(0.5, 0.1)`. Three steps of the drape over a sphere (springs, bending,
+/// barrier contact, friction) and of the membrane cloth under every strategy, with each
+/// preconditioner, precision, modification and tension, and each value of the other
+/// choices; each run must converge.
+#[test]
+fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
+    use optistep::scene::{builtin, Scene};
+    use optistep::solver::ordering::Ordering;
+    use optistep::solver::{
+        Filter, InitialGuess, Modification, Precision, Preconditioner, Tension,
+    };
+    let run = |name: &str, resolution: usize, configure: &dyn Fn(&mut SolverSettings)| {
+        let mut scene = Scene::parse(builtin(name).unwrap()).unwrap();
+        scene.set_resolution(resolution).unwrap();
+        configure(&mut scene.solver);
+        scene.solver.validate().unwrap();
+        let mut sim = scene.simulation().unwrap();
+        (0..3).try_for_each(|_| sim.step().map(|_| ()).map_err(|e| e.to_string()))
+    };
+    type Configure = Box<dyn Fn(&mut SolverSettings)>;
+    type Edit = fn(&mut SolverSettings);
+    let mut combinations: Vec<(String, Configure)> = Vec::new();
+    for hessian in HessianStrategy::ALL {
+        for preconditioner in Preconditioner::ALL {
+            for precision in Precision::ALL {
+                for modification in Modification::ALL {
+                    for tension in Tension::ALL {
+                        combinations.push((
+                            format!("{hessian:?} {preconditioner:?} {precision:?} {modification:?} {tension:?}"),
+                            Box::new(move |s: &mut SolverSettings| {
+                                s.hessian = hessian;
+                                s.preconditioner = preconditioner;
+                                s.preconditioner_precision = precision;
+                                s.modification = modification;
+                                s.tension = tension;
+                            }),
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    for kind in LineSearchKind::ALL {
+        combinations.push((format!("{kind:?}"), Box::new(move |s| s.line_search = kind)));
+    }
+    for filter in Filter::ALL {
+        combinations.push((format!("{filter:?}"), Box::new(move |s| s.filter = filter)));
+    }
+    for ordering in Ordering::ALL {
+        combinations.push((
+            format!("{ordering:?}"),
+            Box::new(move |s| s.ordering = ordering),
+        ));
+    }
+    for guess in InitialGuess::ALL {
+        combinations.push((
+            format!("{guess:?}"),
+            Box::new(move |s| s.initial_guess = guess),
+        ));
+    }
+    // The ends of each numeric range (0.1 is the largest forcing term).
+    let edges: [(&str, Edit); 9] = [
+        ("inner_tolerance = 0.1", |s| {
+            s.hessian = HessianStrategy::TrustRegion;
+            s.inner_tolerance = 0.1;
+        }),
+        ("inner_tolerance = 1e-300", |s| {
+            s.hessian = HessianStrategy::TrustRegion;
+            s.inner_tolerance = 1e-300;
+        }),
+        ("refactor_after = 1", |s| {
+            s.hessian = HessianStrategy::TrustRegion;
+            s.refactor_after = 1;
+        }),
+        ("trust_region_after = 1", |s| s.trust_region_after = Some(1)),
+        ("warm_start = 1", |s| s.warm_start = 1),
+        ("reuse_factor = 1", |s| s.reuse_factor = 1),
+        ("tolerance = 1e300", |s| s.tolerance = 1e300),
+        ("gradient_tolerance = 0", |s| s.gradient_tolerance = 0.0),
+        ("max_step = 1 m", |s| s.max_step = Some(1.0)),
+    ];
+    for (name, f) in edges {
+        combinations.push((name.into(), Box::new(f)));
+    }
+    for (scene, resolution) in [("cloth-sphere", 6), ("stiff-cloth", 6)] {
+        for (label, configure) in &combinations {
+            if let Err(e) = run(scene, resolution, configure.as_ref()) {
+                panic!("{scene}, {label}: {e}");
+            }
+        }
+    }
+    // Just past each bound: refused, naming the field.
+    let refused: [(&str, Edit); 6] = [
+        ("solver.inner_tolerance", |s| {
+            s.inner_tolerance = 0.1f64.next_up()
+        }),
+        ("solver.inner_tolerance", |s| s.inner_tolerance = 0.0),
+        ("solver.refactor_after", |s| s.refactor_after = 0),
+        ("solver.max_iterations", |s| s.max_iterations = 0),
+        ("solver.tolerance", |s| s.tolerance = 0.0),
+        ("solver.max_step", |s| s.max_step = Some(0.0)),
+    ];
+    for (field, f) in refused {
+        let mut s = SolverSettings::default();
+        f(&mut s);
+        let e = s.validate().expect_err(field).to_string();
+        assert!(e.starts_with(field), "{field}: {e}");
+    }
+}

@@ -406,7 +406,8 @@ pub struct SolverSettings {
     /// `trust-region`: inner iterations with a reused factor before it is refactorised
     /// (default 10)
     pub refactor_after: usize,
-    /// `trust-region`: the smallest forcing term of the inner solves, relative (default 1e-3)
+    /// `trust-region`: the smallest forcing term of the inner solves, relative, in
+    /// `(0, 0.1]` — 0.1 is the largest forcing term (default 1e-3)
     pub inner_tolerance: f64,
     /// how element Hessians are made positive semi-definite when the strategy asks for it
     /// (default clamp)
@@ -508,13 +509,19 @@ impl SolverSettings {
         if self.refactor_after == 0 {
             return bad("solver.refactor_after", "must be > 0, got 0".into());
         }
+        // The floor of the forcing term, which never exceeds `ETA_MAX`: a larger floor would
+        // make the forcing term's range empty.
         if !(self.inner_tolerance.is_finite()
             && self.inner_tolerance > 0.0
-            && self.inner_tolerance < 1.0)
+            && self.inner_tolerance <= trust_region::ETA_MAX)
         {
             return bad(
                 "solver.inner_tolerance",
-                format!("must be in (0, 1), got {}", self.inner_tolerance),
+                format!(
+                    "must be in (0, {}] (the largest forcing term), got {}",
+                    trust_region::ETA_MAX,
+                    self.inner_tolerance
+                ),
             );
         }
         if self.trust_region_after.is_some_and(|k| k > 0)

@@ -34,9 +34,10 @@ use super::{IncrementalPotential, Precision, Preconditioner, SolverSettings, Ste
 use nalgebra::DVector;
 use std::time::Instant;
 
-/// Largest forcing term. Measured on the benchmark cloth (2026-12-14): 0.5 cost a third more
-/// Newton iterations than 0.1 for a few fewer inner ones; 0.01 saved no further iteration.
-const ETA_MAX: f64 = 0.1;
+/// Largest forcing term, and so the largest [`SolverSettings::inner_tolerance`] (its floor).
+/// Measured on the benchmark cloth (2026-12-14): 0.5 cost a third more Newton iterations than
+/// 0.1 for a few fewer inner ones; 0.01 saved no further iteration.
+pub(crate) const ETA_MAX: f64 = 0.1;
 /// Forcing term once the step residual is within a decade of the tolerance; a step counts as
 /// a Newton step for the convergence test only when solved this accurately.
 pub(crate) const ETA_NEAR: f64 = 0.1;

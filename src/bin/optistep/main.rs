@@ -87,7 +87,7 @@ pub struct Overrides {
     /// trust-region: inner iterations with a reused factor before refactorising
     #[arg(long = "refactor-after", allow_negative_numbers = true)]
     pub refactor_after: Option<i64>,
-    /// trust-region: the smallest forcing term of the inner solves
+    /// trust-region: the smallest forcing term of the inner solves, in (0, 0.1]
     #[arg(long = "inner-tolerance", allow_negative_numbers = true)]
     pub inner_tolerance: Option<f64>,
     /// element Hessian filter where a PSD one is needed (clamp, absolute)
