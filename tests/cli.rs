@@ -1270,3 +1270,39 @@ fn export_hessian_times_the_ordering_asked_for() {
         "the ordering changed the exported matrix"
     );
 }
+
+/// A step so long that the first trial flings the cloth to ~1e300 m ends in one clear error,
+/// in bounded time: the contact broad phase once hashed such boxes through 2⁶⁴ cells (a span
+/// between saturated cell keys wrapped to −1), and the run never returned.
+#[test]
+fn an_absurd_time_step_fails_clearly_instead_of_hanging() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_optistep"))
+        .args([
+            "run",
+            "drape",
+            "--resolution",
+            "4",
+            "--steps",
+            "3",
+            "--dt",
+            "1e300",
+            "--quiet",
+            "--stats",
+            "absurd-dt.csv",
+        ])
+        .current_dir(scratch())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed().as_secs() > 120 {
+            child.kill().unwrap();
+            panic!("still running after 120 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert_clear_error(&o, "drape: step 1: Newton did not converge");
+}

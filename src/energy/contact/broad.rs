@@ -90,11 +90,11 @@ impl Grid {
             .enumerate()
             .map(|(id, b)| {
                 // Empty (or NaN) boxes hold nothing.
-                if b.lo[0].is_nan() || b.hi[0].is_nan() || b.lo[0] > b.hi[0] {
+                if (0..3).any(|c| b.lo[c].is_nan() || b.hi[c].is_nan() || b.lo[c] > b.hi[c]) {
                     return None;
                 }
                 let (lo, hi) = (key(&b.lo, inv), key(&b.hi, inv));
-                if (0..3).any(|c| hi[c] - lo[c] > MAX_SPAN) {
+                if too_wide(&lo, &hi) {
                     large.push(id as u32);
                     return None;
                 }
@@ -171,7 +171,7 @@ impl Grid {
                 }
             }
         };
-        if (0..3).any(|c| hi[c] - lo[c] > MAX_SPAN) {
+        if too_wide(&lo, &hi) {
             for id in 0..boxes.len() as u32 {
                 visit(id);
             }
@@ -194,8 +194,17 @@ impl Grid {
     }
 }
 
+/// The cell of `p`; coordinates beyond `i64`'s range of cells (a trial step that flung a
+/// vertex to 1e300 m, or ±∞) saturate to its ends.
 fn key(p: &[f64; 3], inv: f64) -> [i64; 3] {
     p.map(|v| (v * inv).floor() as i64)
+}
+
+/// Whether the cells `lo..=hi` span more than [`MAX_SPAN`] along an axis. Saturating: between
+/// saturated keys `hi − lo` overflows `i64`, and a wrapped span once sent a query through
+/// 2⁶⁴ cells.
+fn too_wide(lo: &[i64; 3], hi: &[i64; 3]) -> bool {
+    (0..3).any(|c| hi[c].saturating_sub(lo[c]) > MAX_SPAN)
 }
 
 #[cfg(test)]
@@ -203,6 +212,23 @@ mod tests {
     use super::*;
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};
+
+    /// A grid of `boxes` (cell 0.03) answers each of `queries` with exactly the boxes a scan
+    /// of all of them finds.
+    fn assert_queries_match_brute_force(boxes: &[Aabb], queries: &[Aabb]) {
+        let grid = Grid::new(boxes.to_vec(), 0.03);
+        let mut marks = grid.marks();
+        let mut out = Vec::new();
+        for q in queries {
+            grid.query(q, &mut out, &mut marks);
+            let mut got = out.clone();
+            got.sort_unstable();
+            let want: Vec<u32> = (0..boxes.len() as u32)
+                .filter(|&i| boxes[i as usize].overlaps(q))
+                .collect();
+            assert_eq!(got, want, "{q:?}");
+        }
+    }
 
     /// The hash finds exactly the overlapping boxes that a scan of all pairs finds, small and
     /// large boxes alike.
@@ -223,17 +249,38 @@ mod tests {
                 }
             })
             .collect();
-        let grid = Grid::new(boxes.clone(), 0.03);
-        let mut marks = grid.marks();
-        let mut out = Vec::new();
-        for q in boxes.iter().take(200) {
-            grid.query(q, &mut out, &mut marks);
-            let mut got = out.clone();
-            got.sort_unstable();
-            let want: Vec<u32> = (0..boxes.len() as u32)
-                .filter(|&i| boxes[i as usize].overlaps(q))
-                .collect();
-            assert_eq!(got, want);
-        }
+        assert_queries_match_brute_force(&boxes, &boxes[..200]);
+    }
+
+    /// Boxes out at 1e300 m, reaching ±∞, or with a NaN corner — what a runaway trial step
+    /// sweeps — are stored and queried like any other (NaN ones hold nothing), in bounded
+    /// time: their cell keys saturate, and a span between saturated keys once wrapped to −1.
+    #[test]
+    fn boxes_beyond_the_cells_range_are_found_like_any_other() {
+        // The span between the ends of i64's cells is wide, not −1.
+        assert!(too_wide(&[i64::MIN; 3], &[i64::MAX; 3]));
+        assert!(!too_wide(&[i64::MAX; 3], &[i64::MAX; 3]));
+        let unit = |c: f64| Aabb {
+            lo: [c - 0.01; 3],
+            hi: [c + 0.01; 3],
+        };
+        let boxes = vec![
+            unit(0.0),
+            unit(1e300),
+            unit(-1e300),
+            Aabb {
+                lo: [-1e300, 0.0, 0.0],
+                hi: [1e300, 0.01, 0.01],
+            },
+            Aabb {
+                lo: [f64::NEG_INFINITY; 3],
+                hi: [f64::INFINITY; 3],
+            },
+            Aabb {
+                lo: [0.0, f64::NAN, 0.0],
+                hi: [0.01; 3],
+            },
+        ];
+        assert_queries_match_brute_force(&boxes, &boxes);
     }
 }
