@@ -612,6 +612,32 @@ fn three_shards_merged_equal_the_unsharded_study() {
     );
 }
 
+/// Arguments that would leave a study with nothing to measure or fit are refused by name: each
+/// once wrote empty or NaN tables (or timed one run for none) and exited 0.
+#[test]
+fn a_study_with_nothing_to_measure_is_refused() {
+    for (args, needle) in [
+        (
+            &["study", "line-search", "smooth-chain", "--study-steps", "0"][..],
+            "--study-steps: must be > 0, got 0",
+        ),
+        (
+            &["study", "work-precision", "smooth-chain", "--repeats", "0"][..],
+            "--repeats: must be >= 1, got 0",
+        ),
+        (
+            &["study", "order", "smooth-chain", "--dts", "0.04,0.02,0.04"][..],
+            "--dts: h = 0.04 s appears twice",
+        ),
+        (
+            &["study", "order", "smooth-chain", "--dts", "0.04"][..],
+            "--dts: an order study fits a slope through at least two steps h, got 1",
+        ),
+    ] {
+        assert_clear_error(&optistep(args), needle);
+    }
+}
+
 /// Shards started together, as a job array starts them, all compute the missing reference and
 /// finish together: each writes it under its own temporary name and renames it whole, so the
 /// cache ends with one complete reference and no temporary, and the merge has every point.

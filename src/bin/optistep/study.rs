@@ -197,6 +197,9 @@ fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
     if c.jobs == 0 {
         bail!("--jobs: must be >= 1, got 0");
     }
+    if c.repeats == 0 {
+        bail!("--repeats: must be >= 1, got 0");
+    }
     let dts: Vec<f64> = match &c.dts {
         Some(list) => list
             .split(',')
@@ -212,6 +215,11 @@ fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
             .collect::<Result<_>>()?,
         None => study::defaults::dts(scene.dt),
     };
+    for (k, h) in dts.iter().enumerate() {
+        if dts[..k].contains(h) {
+            bail!("--dts: h = {h} s appears twice");
+        }
+    }
     let t_end = c.t_end.unwrap_or(scene.dt * scene.steps as f64);
     if !(t_end.is_finite() && t_end > 0.0) {
         bail!("--t-end: must be finite and > 0 s, got {t_end}");
@@ -428,6 +436,12 @@ fn finish_work_precision(out: &Path, m: &Manifest, table: &Table) -> Result<()> 
 
 fn order(c: &Common) -> Result<()> {
     let s = setup(c, "order", study::defaults::ORDER_METHODS)?;
+    if s.dts.len() < 2 {
+        bail!(
+            "--dts: an order study fits a slope through at least two steps h, got {}",
+            s.dts.len()
+        );
+    }
     let dt_ref = c
         .reference_dt
         .unwrap_or_else(|| study::defaults::order_reference_dt(&s.dts));
@@ -489,6 +503,9 @@ fn line_search(c: &Common) -> Result<()> {
         None => HessianStrategy::ALL.to_vec(),
     };
     let steps = c.study_steps.unwrap_or(s.scene.steps.min(20));
+    if steps == 0 {
+        bail!("--study-steps: must be > 0, got 0");
+    }
     let build = builder(&s.scene);
     let (mut per_iter, mut per_step) = (Vec::new(), Vec::new());
     let several = methods.len() > 1;
