@@ -1167,7 +1167,7 @@ fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
     // Just past each bound: refused, naming the field.
     let refused: [(&str, Edit); 6] = [
         ("solver.inner_tolerance", |s| {
-            s.inner_tolerance = 0.1f64.next_up()
+            s.inner_tolerance = 0.1 * (1.0 + f64::EPSILON)
         }),
         ("solver.inner_tolerance", |s| s.inner_tolerance = 0.0),
         ("solver.refactor_after", |s| s.refactor_after = 0),
@@ -1181,4 +1181,46 @@ fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
         let e = s.validate().expect_err(field).to_string();
         assert!(e.starts_with(field), "{field}: {e}");
     }
+}
+
+/// The step-size test is confirmed by the estimate of the exact Newton step: where a loosely
+/// solved trust-region step (forcing term 0.1, a factor reused for up to 10 CG iterations)
+/// passes the test while the estimate does not, the step goes on, and every step ends on an
+/// iteration whose estimate passes as well. On the benchmark cloth at N = 16 the estimate
+/// refuses one such step in 20 (2026-12-21); with the refusal ignored that step ends there.
+#[test]
+fn a_step_ends_only_where_the_newton_estimate_confirms_the_test() {
+    let configure = |s: &mut SolverSettings| {
+        s.hessian = HessianStrategy::TrustRegion;
+        s.preconditioner = optistep::solver::Preconditioner::Exact;
+        s.preconditioner_precision = optistep::solver::Precision::Double;
+        s.inner_tolerance = 0.1;
+    };
+    let (stats, _) = bench_cloth_run(16, 20, configure);
+    let scene = optistep::scene::builtin("bench-cloth").unwrap();
+    let tol = optistep::scene::Scene::parse(scene)
+        .unwrap()
+        .solver
+        .tolerance;
+    let mut refused = 0;
+    for s in &stats {
+        assert_eq!(s.criterion, Criterion::Step, "step {}", s.step);
+        let (last, earlier) = s.history.split_last().unwrap();
+        assert!(last.step_residual < tol, "step {}: {last:?}", s.step);
+        assert!(
+            last.newton_estimate.map_or(true, |e| e < tol),
+            "step {} ended on a refused test: {last:?}",
+            s.step
+        );
+        let here = earlier
+            .iter()
+            .filter(|r| r.step_residual < tol && r.newton_estimate.is_some_and(|e| e >= tol))
+            .count();
+        assert_eq!(here, s.unconfirmed_convergence, "step {}", s.step);
+        refused += here;
+    }
+    assert!(
+        refused > 0,
+        "no test was refused: the case no longer exercises the guard"
+    );
 }

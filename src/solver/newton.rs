@@ -967,6 +967,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             t.step.exit == krylov::Exit::Converged
                 && t.step.relative_residual <= super::trust_region::ETA_NEAR
         });
+        let mut estimate_residual = None;
         if residual < self.settings.tolerance && newton_like {
             // The test is of the exact Newton step; a direction solved inexactly (CG) or with
             // a shifted matrix passes only if the preconditioned estimate of that step,
@@ -984,7 +985,8 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     .shifted_newton_estimate(&grad, &d, &mut self.stats),
                 None => None,
             };
-            let confirmed = estimate.map_or(true, |e| step_residual(&e) < self.settings.tolerance);
+            estimate_residual = estimate.map(|e| step_residual(&e));
+            let confirmed = estimate_residual.map_or(true, |e| e < self.settings.tolerance);
             if confirmed {
                 self.step_converged = true;
             } else {
@@ -1036,6 +1038,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         step_bound: alpha_max,
                         inner_iterations: self.stats.inner_iterations - inner_before,
                         trust_region: trust.as_ref().map(|t| (t.step.exit, t.step.radius)),
+                        newton_estimate: estimate_residual,
                     });
                 }
                 if self.settings.record_model_fidelity {

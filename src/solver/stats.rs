@@ -112,6 +112,12 @@ pub struct IterationRecord {
     /// a simulation's first region, before any step has sized it): a run of boundary exits at
     /// a radius that halves and doubles is a step limited by how far its quadratic model holds
     pub trust_region: Option<(super::krylov::Exit, f64)>,
+    /// `‖Δx‖∞ / h` of the preconditioned estimate of the exact Newton step, `d − P⁻¹(Hd + ∇g)`,
+    /// where the direction passed the step-size test without being an exact Newton step (a
+    /// trust-region, shifted or Levenberg–Marquardt direction): the step ends only if this
+    /// passes too, so an iteration with `step_residual` below the tolerance and this above it
+    /// was not its step's last (`None` where no estimate was needed)
+    pub newton_estimate: Option<f64>,
 }
 
 impl IterationRecord {
