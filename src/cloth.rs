@@ -7,7 +7,12 @@
 
 use crate::energy::Spring;
 use crate::error::ModelError;
+use crate::io::Num;
 use crate::model::System;
+
+/// The sizes a cloth may have, in metres (`cloth.size`, `cloth.rest_size`): wide enough for
+/// any physical sheet, narrow enough that squares of its grid spacing stay finite and normal.
+pub const SIZE_RANGE: (f64, f64) = (1e-50, 1e50);
 
 /// Largest resolution accepted (vertices per side): 1024² vertices is ~3M DOFs.
 pub const MAX_RESOLUTION: usize = 1024;
@@ -129,7 +134,26 @@ impl ClothSpec {
             ("cloth.mass", self.mass),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(setting(name, format!("must be finite and > 0, got {v}")));
+                return Err(setting(
+                    name,
+                    format!("must be finite and > 0, got {}", Num(v)),
+                ));
+            }
+        }
+        // The rest lengths, areas and the membrane's rest-shape inverse take squares and
+        // quotients of the grid spacing; past these ends they overflow (1e300: infinite rest
+        // lengths) or vanish (1e-300: NaN areas) and the error would name a derived field.
+        for (name, v) in [("cloth.size", self.size), ("cloth.rest_size", rest_size)] {
+            if !(SIZE_RANGE.0..=SIZE_RANGE.1).contains(&v) {
+                return Err(setting(
+                    name,
+                    format!(
+                        "must be in [{}, {}] m, got {}",
+                        Num(SIZE_RANGE.0),
+                        Num(SIZE_RANGE.1),
+                        Num(v)
+                    ),
+                ));
             }
         }
         for (name, v) in [
@@ -140,7 +164,7 @@ impl ClothSpec {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(setting(
                     name,
-                    format!("must be finite and >= 0 N/m, got {v}"),
+                    format!("must be finite and >= 0 N/m, got {}", Num(v)),
                 ));
             }
         }

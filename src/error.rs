@@ -1,5 +1,6 @@
 //! Typed errors, one enum per layer.
 
+use crate::io::Num;
 use thiserror::Error;
 
 /// Errors in building a system or an energy term.
@@ -7,7 +8,7 @@ use thiserror::Error;
 #[non_exhaustive]
 pub enum ModelError {
     /// A node mass that is not finite and positive.
-    #[error("node {node}: mass must be finite and > 0 kg, got {mass}")]
+    #[error("node {node}: mass must be finite and > 0 kg, got {}", Num(*.mass))]
     Mass {
         /// node index
         node: usize,
@@ -48,7 +49,7 @@ pub enum ModelError {
         node: usize,
     },
     /// An invalid element parameter.
-    #[error("{element} {index}: {parameter} must be {requirement}, got {value}")]
+    #[error("{element} {index}: {parameter} must be {requirement}, got {}", Num(*.value))]
     Parameter {
         /// element kind
         element: &'static str,

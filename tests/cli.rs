@@ -1028,6 +1028,66 @@ fn special_output_files_are_written_in_place() {
     assert_clear_error(&o, &format!("cannot write {}", fifo.display()));
 }
 
+/// A refused value at either end of the range is quoted as the user would write it: `f64`'s
+/// `Display` writes 1e-300 as a 302-character decimal, so each message goes through
+/// `io::Num`. Flags and scene keys, one line each.
+#[test]
+fn refused_values_are_quoted_compactly_at_both_ends_of_the_range() {
+    for (args, needle) in [
+        (
+            &["--dt", "1e-300"][..],
+            "--dt: must be at least 1e-150 s (the inertia divides by h²), got 1e-300",
+        ),
+        (
+            &["--dt=-1e300"],
+            "--dt: must be finite and > 0 s, got -1e300",
+        ),
+        (
+            &["--tolerance=-1e-300"],
+            "--tolerance: must be finite and > 0 m/s, got -1e-300",
+        ),
+        (
+            &["--max-step=-1e300"],
+            "--max-step: must be finite and > 0 m, got -1e300",
+        ),
+        (
+            &["--inner-tolerance", "1e300"],
+            "--inner-tolerance: must be in (0, 0.1] (the largest forcing term), got 1e300",
+        ),
+        (
+            &["--method", "newmark", "--beta", "1e300"],
+            "--beta: must be in (0, 0.5], got 1e300",
+        ),
+    ] {
+        let mut a = vec!["run", "chain"];
+        a.extend_from_slice(args);
+        assert_clear_error(&optistep(&a), needle);
+    }
+    let d = dir("compact-values");
+    let cloth = "[cloth]\nresolution = 4\nsize = 1.0\nmass = 0.1\n";
+    for (text, needle) in [
+        (
+            "[cloth]\nresolution = 4\nsize = 1e300\n".to_string(),
+            "cloth.size: must be in [1e-50, 1e50] m, got 1e300",
+        ),
+        (
+            "[cloth]\nresolution = 4\nmass = -1e-300\n".to_string(),
+            "cloth.mass: must be finite and > 0, got -1e-300",
+        ),
+        (
+            format!("{cloth}[contact]\ndistance = -1e300\n"),
+            "contact.distance: must be finite and > 0 m, got -1e300",
+        ),
+        (
+            format!("{cloth}[[colliders]]\nkind = \"sphere\"\ncenter = [0.0, 0.0, 0.0]\nradius = -1e-300\n"),
+            "colliders[0].radius: must be finite and > 0 m, got -1e-300",
+        ),
+    ] {
+        let scene = write(&d, "scene.toml", text.as_bytes());
+        assert_clear_error(&optistep(&["run", &scene]), needle);
+    }
+}
+
 /// Every `[integrator]` and `[solver]` key has a flag, checked by the scene's own validation:
 /// a bad value is an error naming the flag.
 #[test]

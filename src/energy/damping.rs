@@ -3,6 +3,7 @@
 use super::membrane::Matrix9;
 use super::{Energy, HessianMode, HessianTriplets, Membrane, Spring, StepContext};
 use crate::error::ModelError;
+use crate::io::Num;
 use nalgebra::{Matrix3, SVector, Vector3};
 
 /// Rayleigh-type damping written as a potential in the step's unknown,
@@ -63,7 +64,7 @@ impl DampingCoefficients {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(ModelError::Setting {
                     setting: setting.into(),
-                    problem: format!("must be finite and >= 0, got {v}"),
+                    problem: format!("must be finite and >= 0, got {}", Num(v)),
                 });
             }
         }

@@ -25,6 +25,7 @@ pub use family::TwoRuleFamily;
 pub use newmark::Newmark;
 
 use crate::error::ModelError;
+use crate::io::Num;
 
 /// What the stepper must do for one step.
 #[derive(Clone, Debug, PartialEq)]
@@ -88,23 +89,35 @@ pub trait Integrator: Send {
     fn commit(&mut self) {}
 }
 
-/// Checks a time step `h`: finite and positive. The one place this is checked; the error names
-/// `integrator.dt`.
+/// The smallest time step accepted: the incremental potential's inertia divides by `h²`,
+/// which overflows below ~1e-154 s.
+pub const MIN_TIME_STEP: f64 = 1e-150;
+
+/// Checks a time step `h`: finite, positive and at least [`MIN_TIME_STEP`]. The one place
+/// this is checked; the error names `integrator.dt`.
 ///
 /// ```
 /// assert!(optistep::integrator::check_time_step(0.01).is_ok());
 /// assert_eq!(optistep::integrator::check_time_step(-1.0).unwrap_err().to_string(),
 ///            "integrator.dt: must be finite and > 0 s, got -1");
+/// assert_eq!(optistep::integrator::check_time_step(1e-300).unwrap_err().to_string(),
+///            "integrator.dt: must be at least 1e-150 s (the inertia divides by h²), got 1e-300");
 /// ```
 pub fn check_time_step(dt: f64) -> Result<f64, ModelError> {
-    if dt.is_finite() && dt > 0.0 {
-        Ok(dt)
+    let problem = if !(dt.is_finite() && dt > 0.0) {
+        "must be finite and > 0 s".to_string()
+    } else if dt < MIN_TIME_STEP {
+        format!(
+            "must be at least {} s (the inertia divides by h²)",
+            Num(MIN_TIME_STEP)
+        )
     } else {
-        Err(ModelError::Setting {
-            setting: "integrator.dt".into(),
-            problem: format!("must be finite and > 0 s, got {dt}"),
-        })
-    }
+        return Ok(dt);
+    };
+    Err(ModelError::Setting {
+        setting: "integrator.dt".into(),
+        problem: format!("{problem}, got {}", Num(dt)),
+    })
 }
 
 /// `out = M⁻¹ f(x)` helper.
@@ -262,7 +275,12 @@ impl Method {
                 let bracket = if open_lo { "(" } else { "[" };
                 Err(ModelError::Setting {
                     setting: setting.into(),
-                    problem: format!("must be in {bracket}{lo}, {hi}], got {v}"),
+                    problem: format!(
+                        "must be in {bracket}{}, {}], got {}",
+                        Num(lo),
+                        Num(hi),
+                        Num(v)
+                    ),
                 })
             }
         };

@@ -1,6 +1,7 @@
 //! What can be wrong with a scene, said in one line that names the field.
 
 use crate::error::ModelError;
+use crate::io::Num;
 use std::fmt;
 
 /// A scene file could not be used.
@@ -92,7 +93,7 @@ impl From<ModelError> for SceneError {
         match e {
             ModelError::Mass { node, mass } => field(
                 format!("nodes[{node}].mass"),
-                format!("must be finite and > 0 kg, got {mass}"),
+                format!("must be finite and > 0 kg, got {}", Num(mass)),
             ),
             ModelError::NonFinite { node, quantity } => {
                 field(format!("nodes[{node}].{quantity}"), "must be finite")
@@ -122,7 +123,7 @@ impl From<ModelError> for SceneError {
                 value,
             } => field(
                 format!("{element}s[{index}].{parameter}"),
-                format!("must be {requirement}, got {value}"),
+                format!("must be {requirement}, got {}", Num(value)),
             ),
             ModelError::Setting { setting, problem } => field(setting, problem),
             other => field("scene", other.to_string()),
@@ -141,7 +142,7 @@ pub(crate) fn in_table(e: ModelError, table: &str) -> SceneError {
             ..
         } => field(
             format!("{table}.{parameter}"),
-            format!("must be {requirement}, got {value}"),
+            format!("must be {requirement}, got {}", Num(value)),
         ),
         other => other.into(),
     }

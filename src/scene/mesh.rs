@@ -6,6 +6,7 @@ use super::error::{field, SceneError};
 use super::schema::Files;
 use crate::cloth::Cloth;
 use crate::energy::{Spring, TriangleMesh};
+use crate::io::Num;
 use crate::obj::ObjSurface;
 use crate::surface::{edges, lumped_masses, triangle_areas};
 use crate::System;
@@ -42,7 +43,7 @@ fn positive(key: &str, v: f64, unit: &str) -> Result<f64, SceneError> {
     } else {
         Err(field(
             format!("mesh.{key}"),
-            format!("must be finite and > 0{unit}, got {v}"),
+            format!("must be finite and > 0{unit}, got {}", Num(v)),
         ))
     }
 }
@@ -124,7 +125,7 @@ impl RawMesh {
         if !(k.is_finite() && k >= 0.0) {
             return Err(field(
                 "mesh.edge_stiffness",
-                format!("must be finite and >= 0 N/m, got {k}"),
+                format!("must be finite and >= 0 N/m, got {}", Num(k)),
             ));
         }
         let springs = if k > 0.0 {

@@ -10,6 +10,7 @@ use crate::energy::{
     TriangleMesh,
 };
 use crate::integrator::Method;
+use crate::io::Num;
 use crate::solver::{
     HessianStrategy, InitialGuess, LineSearchKind, Parallelism, SolverSettings, UnconvergedPolicy,
 };
@@ -339,7 +340,7 @@ impl RawScene {
                 if !(k.is_finite() && k >= 0.0) {
                     return Err(field(
                         "mesh.bending_stiffness",
-                        format!("must be finite and >= 0 J, got {k}"),
+                        format!("must be finite and >= 0 J, got {}", Num(k)),
                     ));
                 }
                 if k > 0.0 {
@@ -610,7 +611,7 @@ impl RawCloth {
                     if !(rho.is_finite() && rho > 0.0) {
                         return Err(field(
                             "cloth.area_density",
-                            format!("must be finite and > 0 kg/m², got {rho}"),
+                            format!("must be finite and > 0 kg/m², got {}", Num(rho)),
                         ));
                     }
                     let rest = self.rest_size.unwrap_or(size);

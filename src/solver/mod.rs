@@ -108,6 +108,7 @@ pub use newton::{Failure, Newton, NewtonCache};
 pub use stats::{Criterion, IterationRecord, StepStats, StepStatus, Timings};
 
 use crate::error::{unknown_name, ModelError};
+use crate::io::Num;
 
 /// How the solver filters element Hessians when it asks for a positive semi-definite one
 /// (the `projected` strategy, the `adaptive` fallback, the `trust-region` preconditioner).
@@ -494,13 +495,16 @@ impl SolverSettings {
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return bad(
                 "solver.tolerance",
-                format!("must be finite and > 0 m/s, got {}", self.tolerance),
+                format!("must be finite and > 0 m/s, got {}", Num(self.tolerance)),
             );
         }
         if !(self.gradient_tolerance.is_finite() && self.gradient_tolerance >= 0.0) {
             return bad(
                 "solver.gradient_tolerance",
-                format!("must be finite and >= 0, got {}", self.gradient_tolerance),
+                format!(
+                    "must be finite and >= 0, got {}",
+                    Num(self.gradient_tolerance)
+                ),
             );
         }
         if self.max_iterations == 0 {
@@ -519,8 +523,8 @@ impl SolverSettings {
                 "solver.inner_tolerance",
                 format!(
                     "must be in (0, {}] (the largest forcing term), got {}",
-                    trust_region::ETA_MAX,
-                    self.inner_tolerance
+                    Num(trust_region::ETA_MAX),
+                    Num(self.inner_tolerance)
                 ),
             );
         }
@@ -539,7 +543,7 @@ impl SolverSettings {
             if !(m.is_finite() && m > 0.0) {
                 return bad(
                     "solver.max_step",
-                    format!("must be finite and > 0 m, got {m}"),
+                    format!("must be finite and > 0 m, got {}", Num(m)),
                 );
             }
         }

@@ -23,6 +23,7 @@ pub mod report;
 pub mod stability;
 
 use crate::integrator::Method;
+use crate::io::Num;
 use crate::solver::{
     HessianStrategy, LineSearchKind, SolverSettings, StepStats, UnconvergedPolicy,
 };
@@ -190,11 +191,16 @@ pub fn frame_schedule(t_end: f64, dt: f64, frames: usize) -> Result<(usize, usiz
     let steps_f = t_end / dt;
     let steps = steps_f.round() as usize;
     if steps == 0 || (steps_f - steps as f64).abs() > 1e-9 * steps_f.max(1.0) {
-        return Err(format!("h = {dt} s does not divide T = {t_end} s"));
+        return Err(format!(
+            "h = {} s does not divide T = {} s",
+            Num(dt),
+            Num(t_end)
+        ));
     }
     if frames == 0 || steps % frames != 0 {
         return Err(format!(
-            "{steps} steps of h = {dt} s cannot be split into {frames} frames"
+            "{steps} steps of h = {} s cannot be split into {frames} frames",
+            Num(dt)
         ));
     }
     Ok((steps, steps / frames))

@@ -217,12 +217,12 @@ fn setup(c: &Common, kind: &str, default_methods: &str) -> Result<Setup> {
     };
     for (k, h) in dts.iter().enumerate() {
         if dts[..k].contains(h) {
-            bail!("--dts: h = {h} s appears twice");
+            bail!("--dts: h = {} s appears twice", Num(*h));
         }
     }
     let t_end = c.t_end.unwrap_or(scene.dt * scene.steps as f64);
     if !(t_end.is_finite() && t_end > 0.0) {
-        bail!("--t-end: must be finite and > 0 s, got {t_end}");
+        bail!("--t-end: must be finite and > 0 s, got {}", Num(t_end));
     }
     for &dt in &dts {
         study::frame_schedule(t_end, dt, 1).map_err(|e| anyhow::anyhow!("--dts: {e}"))?;

@@ -14,6 +14,7 @@ pub use obstacle::{MeshError, TriangleMesh};
 
 use super::{Energy, HessianMode, HessianTriplets, StepContext};
 use crate::error::ModelError;
+use crate::io::Num;
 use friction::{LaggedPair, Smoothing};
 use mesh::{MeshContact, Surface};
 use nalgebra::{Matrix3, Vector3};
@@ -52,7 +53,7 @@ impl ContactSettings {
         if !(self.self_friction.is_finite() && self.self_friction >= 0.0) {
             return Err(ModelError::Setting {
                 setting: "contact.self_friction".into(),
-                problem: format!("must be finite and >= 0, got {}", self.self_friction),
+                problem: format!("must be finite and >= 0, got {}", Num(self.self_friction)),
             });
         }
         for (setting, v, unit) in [
@@ -62,7 +63,7 @@ impl ContactSettings {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ModelError::Setting {
                     setting: setting.into(),
-                    problem: format!("must be finite and > 0 {unit}, got {v}"),
+                    problem: format!("must be finite and > 0 {unit}, got {}", Num(v)),
                 });
             }
         }
@@ -177,7 +178,7 @@ impl Collider {
                 if !(radius.is_finite() && radius > 0.0) {
                     return bad(
                         "radius".into(),
-                        format!("must be finite and > 0 m, got {radius}"),
+                        format!("must be finite and > 0 m, got {}", Num(radius)),
                     );
                 }
             }
@@ -187,7 +188,7 @@ impl Collider {
         if !(self.friction.is_finite() && self.friction >= 0.0) {
             return bad(
                 "friction".into(),
-                format!("must be finite and >= 0, got {}", self.friction),
+                format!("must be finite and >= 0, got {}", Num(self.friction)),
             );
         }
         if !finite(&self.velocity) {
@@ -201,7 +202,11 @@ impl Collider {
                 if *t <= previous {
                     return bad(
                         format!("path[{k}]"),
-                        format!("times must increase, got {t} after {previous}"),
+                        format!(
+                            "times must increase, got {} after {}",
+                            Num(*t),
+                            Num(previous)
+                        ),
                     );
                 }
             }
