@@ -853,6 +853,61 @@ fn an_edited_scene_gets_a_fresh_reference() {
     assert!(run(&renamed).contains("reference: cached"), "renamed only");
 }
 
+/// The line-search study's per-iteration table keeps the guard's estimate of the exact Newton
+/// step (`newton_estimate`, empty where none was needed), so a step that went on past a
+/// passed step-size test shows why. The case of `tests/solver.rs`'s guard test (benchmark
+/// cloth at N = 16, trust region with forcing term 0.1 and the f64 exact preconditioner),
+/// through the command: an iteration whose residual passes and whose estimate does not is
+/// never its step's last, at least one such exists, and every step ends with its estimate (if
+/// any) below the tolerance.
+#[test]
+fn the_line_search_table_shows_where_the_newton_estimate_refused_a_test() {
+    let d = dir("estimate-column");
+    let o = optistep(&[
+        "study",
+        "line-search",
+        "bench-cloth",
+        "--resolution",
+        "16",
+        "--hessians",
+        "trust-region",
+        "--line-searches",
+        "robust-armijo",
+        "--study-steps",
+        "20",
+        "--inner-tolerance",
+        "0.1",
+        "--preconditioner",
+        "exact",
+        "--preconditioner-precision",
+        "double",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(d.join("line_search.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (step, residual, estimate) = (col("step"), col("step_residual"), col("newton_estimate"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let tol = 1e-5; // bench-cloth's tolerance
+    let mut refused = 0;
+    for (k, r) in rows.iter().enumerate() {
+        let last = rows.get(k + 1).map_or(true, |n| n[step] != r[step]);
+        let e: Option<f64> = (!r[estimate].is_empty()).then(|| r[estimate].parse().unwrap());
+        let passed = r[residual].parse::<f64>().unwrap() < tol;
+        if passed && e.is_some_and(|e| e >= tol) {
+            assert!(!last, "step {} ended on a refused test", r[step]);
+            refused += 1;
+        }
+        if last {
+            assert!(passed && e.map_or(true, |e| e < tol), "step {}", r[step]);
+        }
+    }
+    assert!(refused > 0, "no refused test in the table");
+}
+
 /// `--methods a,b` runs every method given, in the line-search and tolerance studies too.
 #[test]
 fn single_rule_studies_run_every_method_given() {

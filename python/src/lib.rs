@@ -1482,6 +1482,7 @@ fn line_search<'py>(
         Vec::new(),
         Vec::new(),
     );
+    let mut estimate = Vec::new();
     let (mut sm, mut sls, mut sh, mut sstep) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut snewton, mut sfact, mut sevals, mut ssecs, mut scrit, mut sstatus) = (
         Vec::new(),
@@ -1511,6 +1512,7 @@ fn line_search<'py>(
                 inner.push(h.inner_iterations as i64);
                 exit.push(h.trust_region_exit().to_string());
                 radius.push(h.trust_region_radius());
+                estimate.push(h.newton_estimate.unwrap_or(f64::NAN));
             }
             let secs = st.timings.total.as_secs_f64();
             t0 += secs;
@@ -1537,6 +1539,7 @@ fn line_search<'py>(
             ("shift", shift),
             ("step_bound", bound),
             ("radius", radius),
+            ("newton_estimate", estimate),
         ],
         vec![
             ("step", istep),

@@ -1,6 +1,7 @@
 """The Python package drives the same engine as the command line: same states, same errors."""
 
 import csv
+import math
 import os
 import subprocess
 import tempfile
@@ -402,12 +403,16 @@ def test_a_line_search_study_matches_the_cli_csvs_but_for_times():
 
     scene = optistep.Scene.load("cloth", resolution=6)
     per_iter, per_step = optistep.study.line_search(
-        scene, line_searches=["robust-armijo", "backtracking"], hessians=["projected", "adaptive"], steps=4
+        scene, line_searches=["robust-armijo", "backtracking"], hessians=["projected", "adaptive", "trust-region"],
+        steps=4,
     )
+    # The trust region's steps need the Newton estimate, the others' do not: both kinds of row.
+    estimates = np.asarray(per_iter["newton_estimate"])
+    assert np.isnan(estimates).any() and not np.isnan(estimates).all()
     with tempfile.TemporaryDirectory() as d:
         subprocess.run(
             [cli(), "study", "line-search", "cloth", "--resolution", "6", "--line-searches",
-             "robust-armijo,backtracking", "--hessians", "projected,adaptive", "--study-steps", "4",
+             "robust-armijo,backtracking", "--hessians", "projected,adaptive,trust-region", "--study-steps", "4",
              "--out", d],
             check=True, capture_output=True,
         )
@@ -423,6 +428,9 @@ def test_a_line_search_study_matches_the_cli_csvs_but_for_times():
                     value = got[column][k]
                     if isinstance(value, str):
                         assert value == text, (name, column)
+                    elif text == "":
+                        # No estimate was needed: NaN in Python, an empty field in the CSV.
+                        assert math.isnan(value), (name, column)
                     else:
                         assert float(value) == float(text), (name, column)
 

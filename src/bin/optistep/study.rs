@@ -579,6 +579,8 @@ fn line_search(c: &Common) -> Result<()> {
                             h.inner_iterations.to_string(),
                             h.trust_region_exit().to_string(),
                             Num(h.trust_region_radius()).to_string(),
+                            h.newton_estimate
+                                .map_or(String::new(), |e| Num(e).to_string()),
                         ]);
                         pi.push((k as f64, h.step_residual));
                         pt.push((t0 + h.elapsed, h.step_residual));
@@ -613,7 +615,7 @@ fn line_search(c: &Common) -> Result<()> {
             by_time.push(panel("wall time (s, cumulative)", pt_series));
         }
     }
-    csv(&s.out.join("line_search.csv"), "method,line_search,hessian,step,iteration,gradient_norm,step_residual,step_length,energy,elapsed_s,factorizations,shift,step_bound,inner_iterations,trust_region_exit,radius", &per_iter)?;
+    csv(&s.out.join("line_search.csv"), "method,line_search,hessian,step,iteration,gradient_norm,step_residual,step_length,energy,elapsed_s,factorizations,shift,step_bound,inner_iterations,trust_region_exit,radius,newton_estimate", &per_iter)?;
     csv(
         &s.out.join("line_search_steps.csv"),
         "method,line_search,hessian,step,newton_iterations,factorizations,ls_evaluations,seconds,criterion,status",
