@@ -20,19 +20,7 @@ fn stiff_membrane_cloth_hangs_from_two_corners() {
     // It sags (gravity did work) without stretching: the membrane is nearly inextensible, so
     // every structural edge keeps its length to within 2 %.
     assert!(sim.total_energy() < e0);
-    let x = &sim.system().positions;
-    let n = 8;
-    let spacing = 1.0 / (n - 1) as f64;
-    for j in 0..n {
-        for i in 0..n - 1 {
-            let (a, b) = (j * n + i, j * n + i + 1);
-            let d = ((0..3)
-                .map(|c| (x[3 * a + c] - x[3 * b + c]).powi(2))
-                .sum::<f64>())
-            .sqrt();
-            assert!((d / spacing - 1.0).abs() < 0.02, "edge {a}-{b}: {d}");
-        }
-    }
+    assert_nearly_inextensible(&sim.system().positions, 8, 0.02);
 }
 
 #[test]
@@ -342,6 +330,22 @@ fn membrane_strain_rate_damping() {
     assert!(d.energy(&rotated) < 1e-12 * d.energy(&stretching));
 }
 
+/// Every row edge of the unit n × n sheet `x` within the relative `tolerance` of its rest
+/// length.
+fn assert_nearly_inextensible(x: &[f64], n: usize, tolerance: f64) {
+    let spacing = 1.0 / (n - 1) as f64;
+    for j in 0..n {
+        for i in 0..n - 1 {
+            let (a, b) = (j * n + i, j * n + i + 1);
+            let d = ((0..3)
+                .map(|c| (x[3 * a + c] - x[3 * b + c]).powi(2))
+                .sum::<f64>())
+            .sqrt();
+            assert!((d / spacing - 1.0).abs() < tolerance, "edge {a}-{b}: {d}");
+        }
+    }
+}
+
 /// `stiff-cloth-1000` (Y h = 1e7 N/m) converges every one of its 60 steps under the default
 /// solver settings (the scene sets only its tolerance) within the default cap of 100
 /// iterations and with at most 15 per step on average (issue 10's goal), and stays nearly
@@ -372,18 +376,33 @@ fn the_thousandfold_stiff_cloth_converges_under_the_defaults() {
         worst < 100 && mean <= 15.0,
         "{mean} per step, {worst} at most"
     );
-    let x = &sim.system().positions;
-    let spacing = 1.0 / (n - 1) as f64;
-    for j in 0..n {
-        for i in 0..n - 1 {
-            let (a, b) = (j * n + i, j * n + i + 1);
-            let d = ((0..3)
-                .map(|c| (x[3 * a + c] - x[3 * b + c]).powi(2))
-                .sum::<f64>())
-            .sqrt();
-            assert!((d / spacing - 1.0).abs() < 2e-3, "edge {a}-{b}: {d}");
-        }
+    assert_nearly_inextensible(&sim.system().positions, n, 2e-3);
+}
+
+/// Three times stiffer again (Y h = 3e7 N/m) the defaults reach their cap at step 1 (README,
+/// *Held-out stiff membranes*); `hessian = "progressive"` — the workaround the README names —
+/// converges all 60 steps within the default cap, at most 15 iterations per step on average
+/// (measured 2026-12-21: 9.9, longest 53), and the sheet stays as inextensible.
+#[test]
+fn a_membrane_three_times_stiffer_converges_with_progressive_newton() {
+    let text = builtin("stiff-cloth-1000").unwrap();
+    assert!(text.contains("youngs_modulus = 1e10\n"));
+    let mut scene =
+        Scene::parse(&text.replace("youngs_modulus = 1e10\n", "youngs_modulus = 3e10\n")).unwrap();
+    scene.solver.hessian = optistep::solver::HessianStrategy::Progressive;
+    assert_eq!(scene.solver.max_iterations, 100);
+    let mut sim = scene.simulation().unwrap();
+    let n = ((sim.system().positions.len() / 3) as f64).sqrt().round() as usize;
+    let (mut worst, mut total) = (0, 0);
+    for step in 1..=scene.steps {
+        let s = sim.step().unwrap_or_else(|e| panic!("step {step}: {e}"));
+        assert_eq!(s.status, optistep::solver::StepStatus::Converged);
+        worst = worst.max(s.newton_iterations);
+        total += s.newton_iterations;
     }
+    let mean = total as f64 / scene.steps as f64;
+    assert!(mean <= 15.0, "{mean} per step, {worst} at most");
+    assert_nearly_inextensible(&sim.system().positions, n, 2e-3);
 }
 
 /// The same cloth with the primal stress (`tension = "primal"`, otherwise the defaults) reaches
