@@ -41,6 +41,9 @@ pub struct Simulation {
     cache: NewtonCache,
     /// the last implicit step's `y* − ŷ` (free DOFs), for the extrapolated guess
     correction: Option<Vec<f64>>,
+    /// whether the last step was converged by [`SolverSettings::fallback`] (which then goes
+    /// first)
+    fallback_first: bool,
     steps_taken: usize,
     time: f64,
 }
@@ -105,6 +108,7 @@ impl Simulation {
             inverse_mass,
             cache: NewtonCache::new(),
             correction: None,
+            fallback_first: false,
             steps_taken: 0,
             time: 0.0,
         })
@@ -280,37 +284,83 @@ impl Simulation {
                     position_scale / h,
                     &mut warm,
                 );
-                let mut newton = Newton::new(&mut self.cache, &self.settings, h, position_scale);
-                newton.stats = warm;
-                let result = Executor::new(&ip, newton)
-                    .configure(|s| s.param(y0).max_iters(self.settings.max_iterations as u64))
-                    .ctrlc(false)
-                    .timer(false)
-                    .run()
-                    .map_err(|e| match self.energy.failure() {
-                        Some(message) => StepError::Energy { step, message },
-                        None => StepError::Optimiser {
-                            step,
-                            reason: e.to_string(),
-                        },
+                // The configured strategy, then the fallback from the same start — or the
+                // fallback first if it converged the last step. Only where an unconverged step
+                // would stop the run: under `accept` the iterate a cap leaves is the answer.
+                let primary = self.settings.hessian;
+                let fallback = (self.settings.on_unconverged == UnconvergedPolicy::Error)
+                    .then_some(self.settings.fallback)
+                    .flatten()
+                    .filter(|&f| f != primary);
+                let attempts = match fallback {
+                    Some(f) if self.fallback_first => vec![f, primary],
+                    Some(f) => vec![primary, f],
+                    None => vec![primary],
+                };
+                let mut settings = self.settings.clone();
+                let mut earlier: Option<StepStats> = None;
+                let mut k = 0;
+                let (outcome, y, final_gradient) = loop {
+                    settings.hessian = attempts[k];
+                    if earlier.is_some() {
+                        // The failed attempt moved the carried forces along its own steps and
+                        // taught the cache its shifts: the next one starts from the primal
+                        // forces and a blank cache, as a simulation's first step does.
+                        let mixed = settings.tension == crate::solver::Tension::Mixed;
+                        self.energy.carry_forces(false);
+                        self.energy.carry_forces(mixed);
+                        self.cache.restart();
+                    }
+                    let mut newton = Newton::new(&mut self.cache, &settings, h, position_scale);
+                    newton.stats = std::mem::take(&mut warm);
+                    let result = Executor::new(&ip, newton)
+                        .configure(|s| {
+                            s.param(y0.clone())
+                                .max_iters(settings.max_iterations as u64)
+                        })
+                        .ctrlc(false)
+                        .timer(false)
+                        .run()
+                        .map_err(|e| match self.energy.failure() {
+                            Some(message) => StepError::Energy { step, message },
+                            None => StepError::Optimiser {
+                                step,
+                                reason: e.to_string(),
+                            },
+                        })?;
+                    if let Some(message) = self.energy.failure() {
+                        return Err(StepError::Energy { step, message });
+                    }
+                    let mut newton = result.solver;
+                    let mut state = result.state;
+                    stats = std::mem::take(&mut newton.stats);
+                    stats.step = step;
+                    if let Some(e) = earlier.take() {
+                        stats.absorb(e);
+                    }
+                    let outcome = newton.outcome().cloned();
+                    let y = state.take_param().ok_or_else(|| StepError::Optimiser {
+                        step,
+                        reason: "no final iterate".into(),
                     })?;
-                if let Some(message) = self.energy.failure() {
-                    return Err(StepError::Energy { step, message });
-                }
-                let mut newton = result.solver;
-                let mut state = result.state;
-                stats = std::mem::take(&mut newton.stats);
-                stats.step = step;
-                let outcome = newton.outcome().cloned();
-                let y = state.take_param().ok_or_else(|| StepError::Optimiser {
-                    step,
-                    reason: "no final iterate".into(),
-                })?;
-                let final_gradient = newton.take_gradient().unwrap_or_else(|| {
-                    let mut g = DVector::zeros(y.len());
-                    ip.gradient_into(y.as_slice(), g.as_mut_slice());
-                    g
-                });
+                    let converged = matches!(outcome, Some(Ok(_)));
+                    let unsolvable = matches!(outcome, Some(Err(Failure::LinearSolver(_))));
+                    if !converged && !unsolvable && k + 1 < attempts.len() {
+                        stats.fallbacks += 1;
+                        earlier = Some(std::mem::take(&mut stats));
+                        k += 1;
+                        continue;
+                    }
+                    if converged {
+                        self.fallback_first = attempts[k] != primary;
+                    }
+                    let final_gradient = newton.take_gradient().unwrap_or_else(|| {
+                        let mut g = DVector::zeros(y.len());
+                        ip.gradient_into(y.as_slice(), g.as_mut_slice());
+                        g
+                    });
+                    break (outcome, y, final_gradient);
+                };
                 stats.gradient_residual = final_gradient.amax();
                 match outcome {
                     Some(Ok(criterion)) => stats.criterion = criterion,
@@ -318,12 +368,19 @@ impl Simulation {
                         return Err(StepError::LinearSolver { step, reason })
                     }
                     other => {
-                        let reason = match other {
+                        let mut reason = match other {
                             Some(Err(r)) => r.to_string(),
                             _ => {
                                 format!("iteration cap of {} reached", self.settings.max_iterations)
                             }
                         };
+                        if let [first, last] = attempts[..] {
+                            reason = format!(
+                                "{reason} with `{}`, after `{}` did not converge either",
+                                last.name(),
+                                first.name()
+                            );
+                        }
                         if y.iter().any(|v| !v.is_finite()) {
                             return Err(StepError::NonFinite {
                                 step,

@@ -335,7 +335,8 @@ fn bad_inputs_get_one_clear_line() {
 #[test]
 fn a_failing_run_stops_cleanly_with_consistent_files() {
     let d = dir("failing");
-    // One Newton iteration allowed, a tolerance it cannot meet, policy error: step 1 fails.
+    // One Newton iteration allowed, a tolerance it cannot meet, policy error: step 1 fails,
+    // and so does its second attempt by the fallback; the message names both.
     let text = NETWORK.replace("tolerance = 1e-7", "tolerance = 1e-12\nmax_iterations = 1");
     let scene = write(&d, "unconverged.toml", text.as_bytes());
     let (states, stats) = (d.join("s.csv"), d.join("t.csv"));
@@ -347,7 +348,11 @@ fn a_failing_run_stops_cleanly_with_consistent_files() {
         "--stats",
         stats.to_str().unwrap(),
     ]);
-    assert_clear_error(&o, "step 1: Newton did not converge in 1 iterations");
+    assert_clear_error(
+        &o,
+        "step 1: Newton did not converge in 2 iterations (iteration cap of 1 reached with \
+         `progressive`, after `adaptive` did not converge either)",
+    );
     let s = std::fs::read_to_string(&states).unwrap();
     assert_eq!(s.lines().count(), 1 + 3, "only step 0 is complete");
     let t = std::fs::read_to_string(&stats).unwrap();
@@ -1180,6 +1185,11 @@ fn every_setting_has_a_validated_flag() {
             "--on-unconverged",
             "retry",
             "--on-unconverged: unknown policy `retry`",
+        ),
+        (
+            "--fallback",
+            "dense",
+            "--fallback: unknown fallback strategy `dense` (expected one of: none, projected",
         ),
         ("--max-step", "0", "--max-step: must be finite and > 0 m"),
         (

@@ -368,6 +368,8 @@ fn the_thousandfold_stiff_cloth_converges_under_the_defaults() {
     for _ in 0..scene.steps {
         let s = sim.step().unwrap();
         assert_eq!(s.status, optistep::solver::StepStatus::Converged);
+        // By `adaptive` itself: the fallback is for stiffer membranes still.
+        assert_eq!(s.fallbacks, 0, "step {}", s.step);
         worst = worst.max(s.newton_iterations);
         total += s.newton_iterations;
     }
@@ -379,39 +381,69 @@ fn the_thousandfold_stiff_cloth_converges_under_the_defaults() {
     assert_nearly_inextensible(&sim.system().positions, n, 2e-3);
 }
 
-/// Three times stiffer again (Y h = 3e7 N/m) the defaults reach their cap at step 1 (README,
-/// *Held-out stiff membranes*); `hessian = "progressive"` — the workaround the README names —
-/// converges all 60 steps within the default cap, at most 15 iterations per step on average
-/// (measured 2026-12-21: 9.9, longest 53), and the sheet stays as inextensible.
+/// Three times stiffer again (Y h = 3e7 N/m) `adaptive` alone reaches its cap at step 1
+/// (README, *Held-out stiff membranes*); under the defaults that step is solved again by the
+/// fallback, `progressive`, which then goes first: all 60 steps converge, at most 15
+/// iterations per step on average with the failed attempt's 100 counted (measured
+/// 2026-12-22: 11.6, longest 153 = 100 + 53), and the sheet stays as inextensible. With
+/// `fallback = "none"` the first step fails after `adaptive`'s 100 iterations.
 #[test]
-fn a_membrane_three_times_stiffer_converges_with_progressive_newton() {
+fn a_membrane_three_times_stiffer_converges_under_the_defaults_through_the_fallback() {
     let text = builtin("stiff-cloth-1000").unwrap();
     assert!(text.contains("youngs_modulus = 1e10\n"));
-    let mut scene =
+    let scene =
         Scene::parse(&text.replace("youngs_modulus = 1e10\n", "youngs_modulus = 3e10\n")).unwrap();
-    scene.solver.hessian = optistep::solver::HessianStrategy::Progressive;
+    assert_eq!(
+        scene.solver.fallback,
+        Some(optistep::solver::HessianStrategy::Progressive)
+    );
     assert_eq!(scene.solver.max_iterations, 100);
     let mut sim = scene.simulation().unwrap();
     let n = ((sim.system().positions.len() / 3) as f64).sqrt().round() as usize;
-    let (mut worst, mut total) = (0, 0);
+    let (mut worst, mut total, mut fallbacks) = (0, 0, 0);
     for step in 1..=scene.steps {
-        let s = sim.step().unwrap_or_else(|e| panic!("step {step}: {e}"));
+        let s = sim.step().unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(s.status, optistep::solver::StepStatus::Converged);
+        if step == 1 {
+            // The failed attempt's cap is part of the step's count.
+            assert_eq!(s.fallbacks, 1);
+            assert!(s.newton_iterations > 100, "{}", s.newton_iterations);
+        }
         worst = worst.max(s.newton_iterations);
         total += s.newton_iterations;
+        fallbacks += s.fallbacks;
     }
     let mean = total as f64 / scene.steps as f64;
-    assert!(mean <= 15.0, "{mean} per step, {worst} at most");
+    assert!(
+        mean <= 15.0,
+        "{mean} per step, {worst} at most, {fallbacks} fallbacks"
+    );
     assert_nearly_inextensible(&sim.system().positions, n, 2e-3);
+
+    let mut alone = scene.clone();
+    alone.solver.fallback = None;
+    let e = alone.simulation().unwrap().step().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            optistep::StepError::NotConverged {
+                step: 1,
+                iterations: 100,
+                ..
+            }
+        ),
+        "{e}"
+    );
 }
 
-/// The same cloth with the primal stress (`tension = "primal"`, otherwise the defaults) reaches
-/// the cap of 100 iterations in its first step: each Newton step turning the stiff membrane
+/// The same cloth with the primal stress (`tension = "primal"`, otherwise the defaults, no
+/// fallback) reaches the cap of 100 iterations in its first step: each Newton step turning the stiff membrane
 /// about its pinned corners counts the straight step's stretch times `Y h`.
 #[test]
 fn the_thousandfold_stiff_cloth_needs_the_mixed_stress() {
     let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
     scene.solver.tension = optistep::solver::Tension::Primal;
+    scene.solver.fallback = None;
     let mut sim = scene.simulation().unwrap();
     assert!(matches!(
         sim.step(),

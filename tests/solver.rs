@@ -1087,6 +1087,9 @@ fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
     let run = |name: &str, resolution: usize, configure: &dyn Fn(&mut SolverSettings)| {
         let mut scene = Scene::parse(builtin(name).unwrap()).unwrap();
         scene.set_resolution(resolution).unwrap();
+        // Each setting alone, without a second attempt by the fallback (but with each
+        // fallback as one of the settings).
+        scene.solver.fallback = None;
         configure(&mut scene.solver);
         scene.solver.validate().unwrap();
         let mut sim = scene.simulation().unwrap();
@@ -1125,6 +1128,12 @@ fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
         combinations.push((
             format!("{ordering:?}"),
             Box::new(move |s| s.ordering = ordering),
+        ));
+    }
+    for fallback in HessianStrategy::ALL {
+        combinations.push((
+            format!("fallback {fallback:?}"),
+            Box::new(move |s| s.fallback = Some(fallback)),
         ));
     }
     for guess in InitialGuess::ALL {
@@ -1222,5 +1231,80 @@ fn a_step_ends_only_where_the_newton_estimate_confirms_the_test() {
     assert!(
         refused > 0,
         "no test was refused: the case no longer exercises the guard"
+    );
+}
+
+/// `fallback`: a step the configured strategy does not converge is solved again from the same
+/// start by the fallback, which then goes first. On `stiff-cloth-1000`, `exact` reaches the cap
+/// at step 1 (its shifted steps stall); with `fallback = "projected"` that step is the cap's
+/// 100 iterations plus exactly the iterations of a run with `projected` alone, ending where
+/// that run ends — the second attempt starts from the same predictor with the carried stresses
+/// dropped, as the first step of a simulation does — and the next steps go to `projected`
+/// first, so they are that run's steps iteration for iteration. Every counter adds both
+/// attempts' work and the history keeps both, the failed attempt's first.
+#[test]
+fn a_failed_step_is_solved_again_by_the_fallback_which_then_goes_first() {
+    use optistep::scene::{builtin, Scene};
+    let run = |hessian, fallback, steps: usize| {
+        let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+        scene.solver.hessian = hessian;
+        scene.solver.fallback = fallback;
+        scene.solver.record_history = true;
+        let mut sim = scene.simulation().unwrap();
+        let stats: Result<Vec<_>, _> = (0..steps).map(|_| sim.step()).collect();
+        (stats, sim.system().positions.clone())
+    };
+    let (alone, _) = run(HessianStrategy::Exact, None, 1);
+    assert!(
+        matches!(
+            alone,
+            Err(optistep::StepError::NotConverged {
+                step: 1,
+                iterations: 100,
+                ..
+            })
+        ),
+        "{alone:?}"
+    );
+    let (projected, x_projected) = run(HessianStrategy::Projected, None, 3);
+    let (both, x_both) = run(HessianStrategy::Exact, Some(HessianStrategy::Projected), 3);
+    let (projected, both) = (projected.unwrap(), both.unwrap());
+    let (p, b) = (&projected[0], &both[0]);
+    assert_eq!((p.fallbacks, b.fallbacks), (0, 1));
+    assert_eq!(b.newton_iterations, 100 + p.newton_iterations);
+    assert_eq!(b.history.len(), b.newton_iterations);
+    let path = |h: &[optistep::solver::IterationRecord]| -> Vec<(f64, f64, f64)> {
+        h.iter()
+            .map(|r| (r.gradient_norm, r.step_length, r.energy))
+            .collect()
+    };
+    assert_eq!(path(&b.history[100..]), path(&p.history));
+    assert!(b.numeric_factorizations >= 100 + p.numeric_factorizations);
+    assert!(b.regularizations > 0 && p.regularizations == 0);
+    for (p, b) in projected.iter().zip(&both).skip(1) {
+        assert_eq!(b.fallbacks, 0, "step {}", b.step);
+        assert_eq!(b.newton_iterations, p.newton_iterations, "step {}", b.step);
+        assert_eq!(b.criterion, p.criterion);
+    }
+    for (a, b) in x_projected.iter().zip(&x_both) {
+        approx::assert_relative_eq!(a, b, epsilon = 1e-12, max_relative = 1e-12);
+    }
+    // The key: `none` or a strategy, anything else refused by name.
+    let key = |v: &str| {
+        let mut s = SolverSettings::default();
+        optistep::scene::SolverKeys {
+            fallback: Some(v.into()),
+            ..Default::default()
+        }
+        .apply(&mut s)
+        .map(|()| s.fallback)
+        .map_err(|e| e.to_string())
+    };
+    assert_eq!(key("none"), Ok(None));
+    assert_eq!(key("projected"), Ok(Some(HessianStrategy::Projected)));
+    let e = key("dense").unwrap_err();
+    assert!(
+        e.starts_with("solver.fallback: unknown fallback strategy `dense`"),
+        "{e}"
     );
 }

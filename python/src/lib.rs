@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 13] = [
+const KEYWORDS: [(&str, &str, Kind); 14] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -42,6 +42,7 @@ const KEYWORDS: [(&str, &str, Kind); 13] = [
     ),
     ("tension", "solver.tension", Kind::Text),
     ("modification", "solver.modification", Kind::Text),
+    ("fallback", "solver.fallback", Kind::Text),
     ("resolution", "cloth.resolution", Kind::Integer),
 ];
 
@@ -113,6 +114,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                         "preconditioner_precision" => solver.preconditioner_precision = Some(v),
                         "tension" => solver.tension = Some(v),
                         "modification" => solver.modification = Some(v),
+                        "fallback" => solver.fallback = Some(v),
                         _ => solver.hessian = Some(v),
                     }
                 }
@@ -524,7 +526,7 @@ impl PyScene {
     /// scene names (meshes) are relative to its folder. Keyword arguments override its settings
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
     /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner`,
-    /// `preconditioner_precision`, `tension`, `modification`, `resolution`.
+    /// `preconditioner_precision`, `tension`, `modification`, `fallback`, `resolution`.
     #[staticmethod]
     #[pyo3(signature = (spec, **overrides))]
     fn load(spec: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -835,6 +837,12 @@ impl PyScene {
     #[getter]
     fn modification(&self) -> &'static str {
         self.scene.solver.modification.name()
+    }
+    /// The strategy a step that does not converge is solved again with (`progressive` by
+    /// default), or `none`.
+    #[getter]
+    fn fallback(&self) -> &'static str {
+        self.scene.solver.fallback.map_or("none", |f| f.name())
     }
 
     /// A simulation of the scene at its initial state, with `energies` (objects with

@@ -75,6 +75,10 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", modification="diagonal")
     assert optistep.Scene.load("cloth", modification="modified-cholesky").modification \
         == "modified-cholesky"
+    with pytest.raises(ValueError, match=r"^fallback: unknown fallback strategy `dense`"):
+        optistep.Scene.load("cloth", fallback="dense")
+    assert optistep.Scene.load("cloth").fallback == "progressive"
+    assert optistep.Scene.load("cloth", fallback="none").fallback == "none"
     with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
         optistep.Scene.load("cloth", dtt=0.01)
     with pytest.raises(ValueError, match=r"neither a file nor a built-in scene"):

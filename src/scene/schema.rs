@@ -160,6 +160,8 @@ pub struct SolverKeys {
     pub tension: Option<String>,
     /// `modification`
     pub modification: Option<String>,
+    /// `fallback`
+    pub fallback: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -526,6 +528,9 @@ impl SolverKeys {
         }
         if let Some(o) = &self.ordering {
             s.ordering = crate::solver::ordering::Ordering::parse(o, "solver.ordering")?;
+        }
+        if let Some(f) = &self.fallback {
+            s.fallback = HessianStrategy::parse_fallback(f, "solver.fallback")?;
         }
         if let Some(m) = &self.modification {
             s.modification = crate::solver::Modification::parse(m, "solver.modification")?;

@@ -99,6 +99,19 @@ impl HessianStrategy {
             unknown_name(setting, "Hessian strategy", name, &names)
         })
     }
+
+    /// A [`SolverSettings::fallback`]: `none` or a strategy's name, or an error naming
+    /// `setting` and the choices.
+    pub fn parse_fallback(name: &str, setting: &str) -> Result<Option<Self>, ModelError> {
+        if name == "none" {
+            return Ok(None);
+        }
+        Self::from_name(name).map(Some).ok_or_else(|| {
+            let mut names = vec!["none"];
+            names.extend(Self::ALL.map(Self::name));
+            unknown_name(setting, "fallback strategy", name, &names)
+        })
+    }
 }
 pub use fidelity::{model_fidelity, IterationFidelity, TermFidelity};
 pub use incremental_potential::IncrementalPotential;
@@ -437,6 +450,14 @@ pub struct SolverSettings {
     pub tension: Tension,
     /// `adaptive`, `exact`: how an indefinite Hessian is made positive definite (default shift)
     pub modification: Modification,
+    /// The strategy a step is solved again with, from the same start and with its carried
+    /// forces dropped, when [`SolverSettings::hessian`] does not converge it (iteration cap,
+    /// failed line search) under [`UnconvergedPolicy::Error`]; the one that converged a step
+    /// goes first at the next. `None`, the configured strategy itself, or the `accept`
+    /// policy (where the iterate the cap leaves is the answer): no second attempt. Default
+    /// [`HessianStrategy::Progressive`]: membranes stiffer than `stiff-cloth-1000`, where
+    /// `adaptive`'s shifted steps stall at the first step, converge with it.
+    pub fallback: Option<HessianStrategy>,
 }
 
 impl Default for SolverSettings {
@@ -464,6 +485,7 @@ impl Default for SolverSettings {
             ordering: ordering::Ordering::Amd,
             tension: Tension::Mixed,
             modification: Modification::Shift,
+            fallback: Some(HessianStrategy::Progressive),
         }
     }
 }

@@ -133,6 +133,22 @@ impl NewtonCache {
         }
     }
 
+    /// Forgets what the strategies learned — the shift ladder's last μ and climb memory, the
+    /// trust region, the damping, `progressive`'s failed exact Hessian — keeping the pattern,
+    /// its analysis and the warm start's factor: a second attempt at a step
+    /// ([`SolverSettings::fallback`]) starts as a simulation's first step does.
+    pub(crate) fn restart(&mut self) {
+        *self = NewtonCache {
+            pattern: self.pattern.take(),
+            cholesky: self.cholesky.take(),
+            values: std::mem::take(&mut self.values),
+            rhs: std::mem::take(&mut self.rhs),
+            warm: self.warm.take(),
+            order: self.order.take(),
+            ..Default::default()
+        };
+    }
+
     /// `(n, nnz of the lower triangle of H, nnz of L)` once a Hessian has been factorised.
     pub fn sizes(&self) -> Option<(usize, usize, usize)> {
         match (&self.pattern, &self.cholesky) {

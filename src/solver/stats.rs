@@ -180,6 +180,11 @@ pub struct StepStats {
     /// iterations whose direction passed the step-size test while the preconditioned estimate
     /// of the exact Newton step did not, so the step went on (inexact or shifted directions)
     pub unconfirmed_convergence: usize,
+    /// attempts at the step that did not converge and were solved again from the same start
+    /// with the other of [`SolverSettings::hessian`](super::SolverSettings::hessian) and
+    /// [`SolverSettings::fallback`](super::SolverSettings::fallback) (every other counter
+    /// includes their work)
+    pub fallbacks: usize,
     /// whether a Hessian was assembled at all
     pub hessian_assembled: bool,
     /// final `‖Δx‖∞ / h`, m/s
@@ -200,7 +205,7 @@ pub struct StepStats {
 impl StepStats {
     /// Every counter of the step by its field name, in the order `stats.csv` and Python's
     /// statistics list them: the one list both are written from.
-    pub fn counts(&self) -> [(&'static str, usize); 17] {
+    pub fn counts(&self) -> [(&'static str, usize); 18] {
         [
             ("newton_iterations", self.newton_iterations),
             ("ls_evaluations", self.ls_evaluations),
@@ -219,6 +224,120 @@ impl StepStats {
             ("line_search_failures", self.line_search_failures),
             ("stiffenings", self.stiffenings),
             ("unconfirmed_convergence", self.unconfirmed_convergence),
+            ("fallbacks", self.fallbacks),
         ]
+    }
+
+    /// Adds the work of an earlier attempt at the same step: its counters, its stage
+    /// timings (not `total`, which the step measures as a whole) and its history, which
+    /// goes first.
+    pub fn absorb(&mut self, earlier: StepStats) {
+        let (mine, theirs) = (self.counts(), earlier.counts());
+        // Field by field in `counts`' order: one more counter there fails to compile here.
+        let [newton_iterations, ls_evaluations, ls_gradient_evaluations, symbolic_factorizations, numeric_factorizations, solves, inner_iterations, reused_factorizations, warm_start_iterations, regularizations, projections, gradient_fallbacks, non_descent_directions, non_finite_trials, line_search_failures, stiffenings, unconfirmed_convergence, fallbacks] =
+            std::array::from_fn(|i| mine[i].1 + theirs[i].1);
+        *self = StepStats {
+            newton_iterations,
+            ls_evaluations,
+            ls_gradient_evaluations,
+            symbolic_factorizations,
+            numeric_factorizations,
+            solves,
+            inner_iterations,
+            reused_factorizations,
+            warm_start_iterations,
+            regularizations,
+            projections,
+            gradient_fallbacks,
+            non_descent_directions,
+            non_finite_trials,
+            line_search_failures,
+            stiffenings,
+            unconfirmed_convergence,
+            fallbacks,
+            hessian_assembled: self.hessian_assembled || earlier.hessian_assembled,
+            timings: Timings {
+                assembly: self.timings.assembly + earlier.timings.assembly,
+                factorization: self.timings.factorization + earlier.timings.factorization,
+                solve: self.timings.solve + earlier.timings.solve,
+                line_search: self.timings.line_search + earlier.timings.line_search,
+                contact: self.timings.contact + earlier.timings.contact,
+                total: self.timings.total,
+            },
+            history: [earlier.history, std::mem::take(&mut self.history)].concat(),
+            model_fidelity: [
+                earlier.model_fidelity,
+                std::mem::take(&mut self.model_fidelity),
+            ]
+            .concat(),
+            ..std::mem::take(self)
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `absorb` adds every counter into its own field: with counter `i` of `counts` set to
+    /// `i + 1` in both attempts, each comes out as `2 (i + 1)` (a sum written to the wrong
+    /// field, or a field `counts` lists twice, fails), the step and total time stay the later
+    /// attempt's, stage times add, and the earlier attempt's history goes first.
+    #[test]
+    fn absorbing_an_earlier_attempt_adds_each_counter_to_itself() {
+        let record = |energy| IterationRecord {
+            gradient_norm: 1.0,
+            step_residual: 1.0,
+            step_length: 1.0,
+            energy,
+            elapsed: 0.0,
+            factorizations: 1,
+            shift: 0.0,
+            step_bound: 1.0,
+            inner_iterations: 0,
+            trust_region: None,
+            newton_estimate: None,
+        };
+        let mut s = StepStats {
+            step: 7,
+            newton_iterations: 1,
+            ls_evaluations: 2,
+            ls_gradient_evaluations: 3,
+            symbolic_factorizations: 4,
+            numeric_factorizations: 5,
+            solves: 6,
+            inner_iterations: 7,
+            reused_factorizations: 8,
+            warm_start_iterations: 9,
+            regularizations: 10,
+            projections: 11,
+            gradient_fallbacks: 12,
+            non_descent_directions: 13,
+            non_finite_trials: 14,
+            line_search_failures: 15,
+            stiffenings: 16,
+            unconfirmed_convergence: 17,
+            fallbacks: 18,
+            ..Default::default()
+        };
+        assert!(s.counts().iter().enumerate().all(|(i, &(_, c))| c == i + 1));
+        s.timings.assembly = Duration::from_millis(3);
+        s.timings.total = Duration::from_millis(10);
+        let mut earlier = s.clone();
+        earlier.step = 1;
+        earlier.timings.total = Duration::from_millis(99);
+        earlier.history = vec![record(1.0)];
+        s.history = vec![record(2.0)];
+        s.absorb(earlier);
+        assert!(s
+            .counts()
+            .iter()
+            .enumerate()
+            .all(|(i, &(_, c))| c == 2 * (i + 1)));
+        assert_eq!(s.step, 7);
+        assert_eq!(s.timings.assembly, Duration::from_millis(6));
+        assert_eq!(s.timings.total, Duration::from_millis(10));
+        let energies: Vec<f64> = s.history.iter().map(|r| r.energy).collect();
+        assert_eq!(energies, [1.0, 2.0]);
     }
 }

@@ -588,7 +588,8 @@ pub struct LineSearchRun {
     pub status: RunStatus,
 }
 
-/// Every line search × Hessian strategy given, for `steps` steps of `method` at `dt`.
+/// Every line search × Hessian strategy given, for `steps` steps of `method` at `dt` (each
+/// strategy alone: [`SolverSettings::fallback`] off).
 pub fn line_search<E: fmt::Display>(
     build: &Builder<E>,
     method: Method,
@@ -605,6 +606,8 @@ pub fn line_search<E: fmt::Display>(
                 line_search: ls,
                 hessian,
                 record_history: true,
+                // Each row is one strategy's work: no second attempt with another.
+                fallback: None,
                 ..settings.clone()
             };
             let r = run(build, method, dt, &s, dt * steps as f64, 1);

@@ -119,6 +119,10 @@ pub struct Overrides {
     /// modified-cholesky)
     #[arg(long)]
     pub modification: Option<String>,
+    /// the strategy a step that does not converge is solved again with (progressive, any
+    /// other strategy, none)
+    #[arg(long)]
+    pub fallback: Option<String>,
     /// cloth resolution (vertices per side), for [cloth] scenes
     #[arg(long)]
     pub resolution: Option<usize>,
@@ -203,6 +207,7 @@ impl Overrides {
                 "--modification",
                 "solver.modification",
             ),
+            (o.fallback.is_some(), "--fallback", "solver.fallback"),
         ]
         .into_iter()
         .filter(|(given, ..)| *given)
@@ -292,6 +297,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         ordering: o.ordering.clone(),
         tension: o.tension.clone(),
         modification: o.modification.clone(),
+        fallback: o.fallback.clone(),
     };
     scene.apply_overrides(&integrator, &solver, o.resolution, &names)
 }
