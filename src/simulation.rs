@@ -134,6 +134,16 @@ impl Simulation {
         &self.settings
     }
 
+    /// The Hessian strategy that goes first at the next step: [`SolverSettings::hessian`], or
+    /// [`SolverSettings::fallback`] when that converged the last step (so, after a step whose
+    /// [`StepStats::fallbacks`] is non-zero, the strategy that solved it).
+    pub fn strategy(&self) -> crate::solver::HessianStrategy {
+        match self.settings.fallback {
+            Some(f) if self.fallback_first => f,
+            _ => self.settings.hessian,
+        }
+    }
+
     /// The time step h, s.
     pub fn dt(&self) -> f64 {
         self.dt

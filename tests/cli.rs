@@ -1457,3 +1457,65 @@ fn an_absurd_time_step_fails_clearly_instead_of_hanging() {
     let o = child.wait_with_output().unwrap();
     assert_clear_error(&o, "drape: step 1: Newton did not converge");
 }
+
+/// A step the configured strategy does not converge is solved again by the fallback, and the
+/// run says so: a note on stderr naming both strategies (for that step only: the fallback
+/// then goes first), a line in the summary, `fallback_steps` in `summary.json` and the
+/// `fallbacks` column of the statistics. With `--fallback none` the same run stops at that
+/// step. (A membrane three times stiffer than `stiff-cloth-1000`: `adaptive` reaches its cap
+/// at step 1, `progressive` converges it.)
+#[test]
+fn a_step_solved_again_by_the_fallback_is_reported() {
+    let d = dir("fallback");
+    let text = optistep::scene::builtin("stiff-cloth-1000")
+        .unwrap()
+        .replace("youngs_modulus = 1e10\n", "youngs_modulus = 3e10\n");
+    assert!(text.contains("youngs_modulus = 3e10\n"));
+    let scene = write(&d, "stiffer.toml", text.as_bytes());
+    let out = d.join("out");
+    let o = optistep(&[
+        "run",
+        &scene,
+        "--steps",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (e, s) = (stderr(&o), String::from_utf8_lossy(&o.stdout).into_owned());
+    assert!(
+        e.contains(
+            "note: step 1: `adaptive` did not converge; solved again from the step's start by \
+             `progressive` ("
+        ),
+        "{e}"
+    );
+    assert_eq!(e.matches("note:").count(), 1, "{e}");
+    assert!(s.contains("fallback: 1 of 3 steps solved again"), "{s}");
+    let stats = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+    let header: Vec<&str> = stats.lines().next().unwrap().split(',').collect();
+    let column = header.iter().position(|&h| h == "fallbacks").unwrap();
+    let fallbacks: Vec<&str> = stats
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(column).unwrap())
+        .collect();
+    assert_eq!(fallbacks, ["1", "0", "0"]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["fallback_steps"], 1);
+
+    let o = optistep(&[
+        "run",
+        &scene,
+        "--steps",
+        "3",
+        "--fallback",
+        "none",
+        "--quiet",
+    ]);
+    assert_clear_error(
+        &o,
+        "step 1: Newton did not converge in 100 iterations (iteration cap of 100 reached);",
+    );
+}

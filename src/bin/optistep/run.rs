@@ -195,8 +195,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         .map_or(f64::INFINITY, |c| c.closest(&sim.system().positions));
     let e0 = sim.total_energy();
     let start = Instant::now();
-    let (mut newton, mut ls, mut numeric, mut symbolic, mut unconverged) =
-        (0usize, 0usize, 0usize, 0usize, 0usize);
+    let (mut newton, mut ls, mut numeric, mut symbolic, mut unconverged, mut fell_back) =
+        (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
     let mut failure: Option<String> = None;
     let mut interrupted = None;
     for step in 1..=scene.steps {
@@ -214,6 +214,27 @@ pub fn run(args: RunArgs) -> Result<()> {
                 ls += s.ls_evaluations;
                 numeric += s.numeric_factorizations;
                 symbolic += s.symbolic_factorizations;
+                if s.fallbacks > 0 {
+                    fell_back += 1;
+                }
+                if s.fallbacks > 0 && !args.quiet {
+                    let solver = sim.settings();
+                    let by = sim.strategy();
+                    let other = if by == solver.hessian {
+                        solver.fallback.unwrap_or(by)
+                    } else {
+                        solver.hessian
+                    };
+                    bar.suspend(|| {
+                        eprintln!(
+                            "note: step {step}: `{}` did not converge; solved again from the \
+                             step's start by `{}` ({} Newton iterations in all)",
+                            other.name(),
+                            by.name(),
+                            s.newton_iterations
+                        )
+                    });
+                }
                 if let optistep::solver::StepStatus::Unconverged(reason) = &s.status {
                     unconverged += 1;
                     bar.suspend(|| {
@@ -316,6 +337,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             "numeric_factorizations": numeric,
             "symbolic_factorizations": symbolic,
             "unconverged_steps": unconverged,
+            "fallback_steps": fell_back,
             "wall_seconds": seconds,
             "energy_initial": e0,
             "energy_final": e1,
@@ -345,6 +367,9 @@ pub fn run(args: RunArgs) -> Result<()> {
             e1,
             drift
         );
+        if fell_back > 0 {
+            tell!("fallback: {fell_back} of {done} steps solved again from their start (`fallbacks` in --stats)");
+        }
         if contact {
             tell!(
                 "closest approach to a collider: {closest:.3e} m (barrier range d̂ = {:e} m)",
