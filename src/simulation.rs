@@ -295,10 +295,10 @@ impl Simulation {
                     &mut warm,
                 );
                 // The configured strategy, then the fallback from the same start — or the
-                // fallback first if it converged the last step. Only where an unconverged step
-                // would stop the run: under `accept` the iterate a cap leaves is the answer.
+                // fallback first if it converged the last step. Not under `accept`: there the
+                // iterate a cap leaves is the answer.
                 let primary = self.settings.hessian;
-                let fallback = (self.settings.on_unconverged == UnconvergedPolicy::Error)
+                let fallback = (self.settings.on_unconverged.tries_fallback())
                     .then_some(self.settings.fallback)
                     .flatten()
                     .filter(|&f| f != primary);
@@ -407,7 +407,7 @@ impl Simulation {
                                     residual: stats.step_residual,
                                 })
                             }
-                            UnconvergedPolicy::Accept => {
+                            UnconvergedPolicy::Accept | UnconvergedPolicy::FallbackThenAccept => {
                                 stats.status = StepStatus::Unconverged(reason);
                             }
                         }

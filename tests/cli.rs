@@ -1519,3 +1519,40 @@ fn a_step_solved_again_by_the_fallback_is_reported() {
         "step 1: Newton did not converge in 100 iterations (iteration cap of 100 reached);",
     );
 }
+
+/// Under `--on-unconverged fallback-then-accept` a step neither strategy converges is kept: the
+/// run goes on with one warning per such step naming both strategies (and no note claiming a
+/// rescue), and the summary counts the steps as unconverged and as fallen back.
+#[test]
+fn a_step_neither_strategy_converges_is_accepted_under_fallback_then_accept() {
+    let d = dir("fallback-accept");
+    let out = d.join("out");
+    let o = optistep(&[
+        "run",
+        "stiff-cloth-1000",
+        "--steps",
+        "2",
+        "--max-iterations",
+        "5",
+        "--on-unconverged",
+        "fallback-then-accept",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    for step in [1, 2] {
+        assert!(
+            e.contains(&format!(
+                "warning: step {step}: accepted without convergence: iteration cap of 5 reached \
+                 with `progressive`, after `adaptive` did not converge either"
+            )),
+            "{e}"
+        );
+    }
+    assert_eq!(e.matches("note:").count(), 0, "{e}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["unconverged_steps"], 2);
+    assert_eq!(summary["fallback_steps"], 2);
+}

@@ -1308,3 +1308,65 @@ fn a_failed_step_is_solved_again_by_the_fallback_which_then_goes_first() {
         "{e}"
     );
 }
+
+/// `on_unconverged = "fallback-then-accept"`: a step the configured strategy does not converge
+/// is solved again by the fallback, as under `error` — the same step, to the bit; where neither
+/// converges, the fallback's last iterate is kept and the step marked, as under `accept`, and
+/// that iterate is the fallback's own capped run from the step's start. `accept` itself never
+/// solves a step twice. (`exact` fails `stiff-cloth-1000`'s step 1 and `projected` converges
+/// it; neither does within five iterations.)
+#[test]
+fn fallback_then_accept_solves_again_and_keeps_the_fallbacks_iterate_where_neither_converges() {
+    use optistep::scene::{builtin, Scene};
+    use optistep::solver::{StepStatus, UnconvergedPolicy};
+    use HessianStrategy::{Exact, Projected};
+    use UnconvergedPolicy::{Accept, Error, FallbackThenAccept};
+    let run = |hessian, policy, cap: usize| {
+        let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+        scene.solver.hessian = hessian;
+        scene.solver.fallback = Some(Projected);
+        scene.solver.on_unconverged = policy;
+        scene.solver.max_iterations = cap;
+        let mut sim = scene.simulation().unwrap();
+        let stats = sim.step().unwrap();
+        (stats, sim.system().positions.clone())
+    };
+    let (rescued, x_rescued) = run(Exact, FallbackThenAccept, 100);
+    let (stopping, x_stopping) = run(Exact, Error, 100);
+    assert_eq!(rescued.status, StepStatus::Converged);
+    assert_eq!(rescued.fallbacks, 1);
+    assert_eq!(rescued.newton_iterations, stopping.newton_iterations);
+    assert_eq!(x_rescued, x_stopping);
+
+    let cap = 5;
+    let (both, x_both) = run(Exact, FallbackThenAccept, cap);
+    assert_eq!((both.fallbacks, both.newton_iterations), (1, 2 * cap));
+    let StepStatus::Unconverged(reason) = &both.status else {
+        panic!(
+            "neither strategy converges in {cap} iterations: {:?}",
+            both.status
+        )
+    };
+    assert!(
+        reason.ends_with("with `projected`, after `exact` did not converge either"),
+        "{reason}"
+    );
+    let (alone, x_alone) = run(Projected, Accept, cap);
+    assert_eq!((alone.fallbacks, alone.newton_iterations), (0, cap));
+    assert!(matches!(alone.status, StepStatus::Unconverged(_)));
+    assert_eq!(x_both, x_alone);
+    let (kept, x_kept) = run(Exact, Accept, cap);
+    assert_eq!((kept.fallbacks, kept.newton_iterations), (0, cap));
+    assert!(matches!(kept.status, StepStatus::Unconverged(_)));
+    assert_ne!(x_kept, x_both);
+    assert_eq!(
+        UnconvergedPolicy::parse("fallback-then-accept", "solver.on_unconverged"),
+        Ok(FallbackThenAccept)
+    );
+    let e = UnconvergedPolicy::parse("ignore", "solver.on_unconverged").unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "solver.on_unconverged: unknown policy `ignore` (expected one of: error, accept, \
+         fallback-then-accept)"
+    );
+}

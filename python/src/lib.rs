@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 14] = [
+const KEYWORDS: [(&str, &str, Kind); 15] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -43,6 +43,7 @@ const KEYWORDS: [(&str, &str, Kind); 14] = [
     ("tension", "solver.tension", Kind::Text),
     ("modification", "solver.modification", Kind::Text),
     ("fallback", "solver.fallback", Kind::Text),
+    ("on_unconverged", "solver.on_unconverged", Kind::Text),
     ("resolution", "cloth.resolution", Kind::Integer),
 ];
 
@@ -115,6 +116,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                         "tension" => solver.tension = Some(v),
                         "modification" => solver.modification = Some(v),
                         "fallback" => solver.fallback = Some(v),
+                        "on_unconverged" => solver.on_unconverged = Some(v),
                         _ => solver.hessian = Some(v),
                     }
                 }
@@ -526,7 +528,8 @@ impl PyScene {
     /// scene names (meshes) are relative to its folder. Keyword arguments override its settings
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
     /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner`,
-    /// `preconditioner_precision`, `tension`, `modification`, `fallback`, `resolution`.
+    /// `preconditioner_precision`, `tension`, `modification`, `fallback`, `on_unconverged`,
+    /// `resolution`.
     #[staticmethod]
     #[pyo3(signature = (spec, **overrides))]
     fn load(spec: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -843,6 +846,12 @@ impl PyScene {
     #[getter]
     fn fallback(&self) -> &'static str {
         self.scene.solver.fallback.map_or("none", |f| f.name())
+    }
+    /// What a step that does not converge does: `error` (stop, after the fallback), `accept`
+    /// (keep the iterate, no fallback) or `fallback-then-accept`.
+    #[getter]
+    fn on_unconverged(&self) -> &'static str {
+        self.scene.solver.on_unconverged.name()
     }
 
     /// A simulation of the scene at its initial state, with `energies` (objects with

@@ -79,6 +79,11 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", fallback="dense")
     assert optistep.Scene.load("cloth").fallback == "progressive"
     assert optistep.Scene.load("cloth", fallback="none").fallback == "none"
+    with pytest.raises(ValueError, match=r"^on_unconverged: unknown policy `ignore`"):
+        optistep.Scene.load("cloth", on_unconverged="ignore")
+    assert optistep.Scene.load("cloth").on_unconverged == "error"
+    assert optistep.Scene.load("cloth", on_unconverged="fallback-then-accept").on_unconverged \
+        == "fallback-then-accept"
     with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
         optistep.Scene.load("cloth", dtt=0.01)
     with pytest.raises(ValueError, match=r"neither a file nor a built-in scene"):

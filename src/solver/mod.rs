@@ -305,35 +305,54 @@ impl Modification {
 /// What to do with a step whose Newton iteration did not converge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum UnconvergedPolicy {
-    /// Stop the simulation with [`crate::StepError::NotConverged`] (default).
+    /// Solve the step again with [`SolverSettings::fallback`]; if that does not converge
+    /// either, stop the simulation with [`crate::StepError::NotConverged`] (default).
     #[default]
     Error,
-    /// Keep the last iterate, warn, and mark the step in its statistics.
+    /// Keep the configured strategy's last iterate, warn, and mark the step in its statistics
+    /// ([`StepStatus::Unconverged`]). No second attempt: the iterate a cap leaves is the
+    /// answer (linearised backward Euler is one iteration, a tolerance study's capped rows
+    /// and `optistep bench` report it).
     Accept,
+    /// Solve the step again with [`SolverSettings::fallback`], as [`UnconvergedPolicy::Error`]
+    /// does; if that does not converge either, keep the fallback's last iterate and mark the
+    /// step, as [`UnconvergedPolicy::Accept`] does — a long run that must not stop still gets
+    /// the rescue. The fallback's iterate, not the better of the two: the carried forces of
+    /// the mixed formulation have moved along the fallback's path, and belong to its iterate.
+    FallbackThenAccept,
 }
 
 impl UnconvergedPolicy {
-    /// `error` or `accept`.
+    /// Every policy, in the order the scene-file reference lists them.
+    pub const ALL: [UnconvergedPolicy; 3] = [
+        UnconvergedPolicy::Error,
+        UnconvergedPolicy::Accept,
+        UnconvergedPolicy::FallbackThenAccept,
+    ];
+
+    /// `error`, `accept` or `fallback-then-accept`.
     pub fn name(self) -> &'static str {
         match self {
             UnconvergedPolicy::Error => "error",
             UnconvergedPolicy::Accept => "accept",
+            UnconvergedPolicy::FallbackThenAccept => "fallback-then-accept",
         }
     }
 
-    /// Parses `error` or `accept`.
+    /// Parses a policy's [`UnconvergedPolicy::name`].
     pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "error" => Some(UnconvergedPolicy::Error),
-            "accept" => Some(UnconvergedPolicy::Accept),
-            _ => None,
-        }
+        Self::ALL.into_iter().find(|p| p.name() == name)
     }
 
     /// [`UnconvergedPolicy::from_name`], or an error naming `setting` and the choices.
     pub fn parse(name: &str, setting: &str) -> Result<Self, ModelError> {
         Self::from_name(name)
-            .ok_or_else(|| unknown_name(setting, "policy", name, &["error", "accept"]))
+            .ok_or_else(|| unknown_name(setting, "policy", name, &Self::ALL.map(Self::name)))
+    }
+
+    /// Whether a step this policy would not stop on is solved again by the fallback.
+    pub fn tries_fallback(self) -> bool {
+        self != UnconvergedPolicy::Accept
     }
 }
 
@@ -452,9 +471,10 @@ pub struct SolverSettings {
     pub modification: Modification,
     /// The strategy a step is solved again with, from the same start and with its carried
     /// forces dropped, when [`SolverSettings::hessian`] does not converge it (iteration cap,
-    /// failed line search) under [`UnconvergedPolicy::Error`]; the one that converged a step
-    /// goes first at the next. `None`, the configured strategy itself, or the `accept`
-    /// policy (where the iterate the cap leaves is the answer): no second attempt. Default
+    /// failed line search) under [`UnconvergedPolicy::Error`] and
+    /// [`UnconvergedPolicy::FallbackThenAccept`]; the one that converged a step goes first at
+    /// the next. `None`, the configured strategy itself, or the `accept` policy (where the
+    /// iterate the cap leaves is the answer): no second attempt. Default
     /// [`HessianStrategy::Progressive`]: membranes stiffer than `stiff-cloth-1000`, where
     /// `adaptive`'s shifted steps stall at the first step, converge with it.
     pub fallback: Option<HessianStrategy>,

@@ -34,7 +34,7 @@ pub enum StepStatus {
     /// Converged (or explicit).
     #[default]
     Converged,
-    /// Not converged, accepted under the `accept` policy; the reason.
+    /// Not converged, accepted under the `accept` or `fallback-then-accept` policy; the reason.
     Unconverged(String),
 }
 

@@ -72,7 +72,7 @@ pub struct Overrides {
     /// Hessian strategy (adaptive, projected, exact, levenberg-marquardt, trust-region, progressive)
     #[arg(long)]
     pub hessian: Option<String>,
-    /// what to do with an unconverged step (error, accept)
+    /// what to do with an unconverged step (error, accept, fallback-then-accept)
     #[arg(long = "on-unconverged")]
     pub on_unconverged: Option<String>,
     /// cap on the first trial displacement of a line search, m

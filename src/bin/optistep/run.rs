@@ -217,7 +217,10 @@ pub fn run(args: RunArgs) -> Result<()> {
                 if s.fallbacks > 0 {
                     fell_back += 1;
                 }
-                if s.fallbacks > 0 && !args.quiet {
+                // A step neither strategy converged (accepted under `fallback-then-accept`)
+                // gets the warning below, whose reason names both.
+                let converged = s.status == optistep::solver::StepStatus::Converged;
+                if s.fallbacks > 0 && converged && !args.quiet {
                     let solver = sim.settings();
                     let by = sim.strategy();
                     let other = if by == solver.hessian {
