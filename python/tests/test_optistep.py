@@ -600,3 +600,24 @@ def test_the_mixed_tension_default_changes_the_path_not_the_solution():
     # ... to the same steps: each converges to ‖Δx‖∞/h < 1e-5 m/s (a last Newton step below
     # 1.7e-7 m, the error after it quadratically smaller); measured 1e-12 m after 20 steps.
     assert np.abs(a.positions - b.positions).max() < 1e-8
+
+
+def test_fallback_then_accept_keeps_a_step_neither_strategy_converges():
+    # Five iterations converge `stiff-cloth-1000`'s first step under neither `adaptive` nor
+    # its fallback `progressive`: `error` stops there, `fallback-then-accept` keeps the
+    # fallback's iterate after both attempts, `accept` keeps the first attempt's alone.
+    def first(policy):
+        sim = optistep.Scene.load(
+            "stiff-cloth-1000", max_iterations=5, on_unconverged=policy
+        ).simulation()
+        return sim.step()
+
+    with pytest.raises(RuntimeError, match=r"^step 1: Newton did not converge in 10 iterations"):
+        first("error")
+    both = first("fallback-then-accept")
+    assert both["status"] == "unconverged"
+    assert (both["fallbacks"], both["newton_iterations"]) == (1, 10)
+    assert both["message"].endswith("with `progressive`, after `adaptive` did not converge either")
+    alone = first("accept")
+    assert alone["status"] == "unconverged"
+    assert (alone["fallbacks"], alone["newton_iterations"]) == (0, 5)
