@@ -298,7 +298,10 @@ impl Simulation {
                 // fallback first if it converged the last step. Not under `accept`: there the
                 // iterate a cap leaves is the answer.
                 let primary = self.settings.hessian;
-                let fallback = (self.settings.on_unconverged.tries_fallback())
+                let fallback = self
+                    .settings
+                    .on_unconverged
+                    .tries_fallback()
                     .then_some(self.settings.fallback)
                     .flatten()
                     .filter(|&f| f != primary);

@@ -305,8 +305,9 @@ impl Modification {
 /// What to do with a step whose Newton iteration did not converge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum UnconvergedPolicy {
-    /// Solve the step again with [`SolverSettings::fallback`]; if that does not converge
-    /// either, stop the simulation with [`crate::StepError::NotConverged`] (default).
+    /// Solve the step again with [`SolverSettings::fallback`] (if one is set); if that does
+    /// not converge either, stop the simulation with [`crate::StepError::NotConverged`]
+    /// (default).
     #[default]
     Error,
     /// Keep the configured strategy's last iterate, warn, and mark the step in its statistics
