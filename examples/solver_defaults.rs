@@ -96,6 +96,7 @@ fn variant(
             "tension" => keys.tension = Some(v.into()),
             "modification" => keys.modification = Some(v.into()),
             "fallback" => keys.fallback = Some(v.into()),
+            "saddles" => keys.saddles = Some(v.into()),
             "refactor_after" => keys.refactor_after = Some(v.parse()?),
             "inner_tolerance" => keys.inner_tolerance = Some(v.parse()?),
             "reuse_factor" => keys.reuse_factor = Some(v.parse()?),

@@ -1191,6 +1191,11 @@ fn every_setting_has_a_validated_flag() {
             "dense",
             "--fallback: unknown fallback strategy `dense` (expected one of: none, projected",
         ),
+        (
+            "--saddles",
+            "ignore",
+            "--saddles: unknown policy `ignore` (expected one of: escape, accept)",
+        ),
         ("--max-step", "0", "--max-step: must be finite and > 0 m"),
         (
             "--initial-guess",

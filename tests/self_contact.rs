@@ -106,16 +106,21 @@ fn without_self_contact_the_pile_crosses_itself() {
     );
 }
 
-/// The drape over the mesh bust (resolution 12, 0.75 s): no cloth edge through a face of the
-/// bust or of the cloth, no vertex of either through the other, and the cloth reaches the
-/// bust's barrier range.
+/// The drape over the mesh bust (resolution 12, 1 s): no cloth edge through a face of the
+/// bust or of the cloth, no vertex of either through the other, and the cloth comes to rest
+/// within the bust's barrier range. (It lands at 0.5 s and bounces until about 0.95 s: at
+/// 0.75 s one path is within `d̂` and another, which left a saddle at step 8, 2.8 `d̂` away;
+/// both rest at 1.5–1.7 mm from step 57 on.)
 #[test]
 fn the_drape_never_passes_through_the_mesh() {
     let s = scene("drape", 12);
-    let paths = recorded(&s, 45);
+    let steps = 60;
+    let paths = recorded(&s, steps);
     let (closest, _) = check_run(&s, &paths);
     let end = paths.last().unwrap().last().unwrap();
-    let gap = s.closest_collider_distance(end, 45.0 * s.dt).unwrap();
+    let gap = s
+        .closest_collider_distance(end, steps as f64 * s.dt)
+        .unwrap();
     assert!(
         gap > 0.0 && gap < s.contact.distance,
         "the cloth rests on the bust: gap {gap:e} m"

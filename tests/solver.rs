@@ -277,6 +277,93 @@ fn the_trust_region_escapes_a_saddle_along_negative_curvature() {
     );
 }
 
+/// The same two compressed springs, but the free node starts exactly on the line and moves
+/// along it: by symmetry the gradient has no transverse component, so CG's Krylov space never
+/// sees the transverse negative curvature and the trust region converges to the straight,
+/// axially balanced state — a saddle of `g`. Under `saddles = "accept"` the step ends there;
+/// under the default `escape` the failed factorisation of `H` at that converged point sends a
+/// Lanczos run after its negative curvature, and the step goes on to the buckled minimiser.
+/// Checked against `g` written out here independently (`m/(2h²)‖y − ŷ‖² + Σ ½k(ℓ − L)²`): at
+/// the escaped answer no perturbation lowers it, at the saddle a transverse one does.
+#[test]
+fn a_converged_saddle_is_left_along_negative_curvature() {
+    use optistep::solver::SaddlePolicy;
+    let (m, k, rest, h) = (0.01, 100.0, 1.2, 0.1);
+    let v0 = 0.5;
+    let mut sys = optistep::System::new();
+    sys.add_node([-1.0, 0.0, 0.0], [0.0; 3], 1.0, true).unwrap();
+    sys.add_node([0.0, 0.0, 0.0], [v0, 0.0, 0.0], m, false)
+        .unwrap();
+    sys.add_node([1.0, 0.0, 0.0], [0.0; 3], 1.0, true).unwrap();
+    let springs = vec![
+        optistep::energy::Spring::new(0, 1, k, rest),
+        optistep::energy::Spring::new(1, 2, k, rest),
+    ];
+    let predictor = [h * v0, 0.0, 0.0];
+    let g = |y: [f64; 3]| {
+        let inertia: f64 = (0..3).map(|i| (y[i] - predictor[i]).powi(2)).sum::<f64>();
+        let spring = |end: f64| {
+            let l = ((y[0] - end).powi(2) + y[1] * y[1] + y[2] * y[2]).sqrt();
+            0.5 * k * (l - rest).powi(2)
+        };
+        m / (2.0 * h * h) * inertia + spring(-1.0) + spring(1.0)
+    };
+    let solve = |saddles| {
+        // Only the step-size test ends the step (the check guards it, not the relative
+        // gradient test, which the one-node problem would also reach).
+        let settings = SolverSettings {
+            hessian: HessianStrategy::TrustRegion,
+            tolerance: 1e-8,
+            gradient_tolerance: 0.0,
+            saddles,
+            ..Default::default()
+        };
+        let mut sim =
+            common::simulation(&sys, &springs, None, Method::BackwardEuler, 0.1, settings);
+        let stats = sim.step().unwrap();
+        assert_eq!(stats.criterion, Criterion::Step);
+        let p = &sim.system().positions;
+        ([p[3], p[4], p[5]], stats)
+    };
+    // Whether some perturbation of size ε (axial, transverse, diagonal) lowers g.
+    let lowered = |y: [f64; 3]| {
+        let eps = 1e-4;
+        let directions = [
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [0.6, 0.8, 0.0],
+            [0.0, 0.6, -0.8],
+        ];
+        directions.iter().any(|u| {
+            [-1.0, 1.0].iter().any(|s| {
+                let t = [0, 1, 2].map(|i| y[i] + s * eps * u[i]);
+                g(t) < g(y) - 1e-12
+            })
+        })
+    };
+    let (saddle, kept) = solve(SaddlePolicy::Accept);
+    assert_eq!(kept.negative_curvature_steps, 0);
+    // On the line to the bit, and a saddle there: a transverse nudge lowers g.
+    assert_eq!((saddle[1], saddle[2]), (0.0, 0.0));
+    assert!(lowered(saddle), "{saddle:?} is a saddle");
+    let (minimum, escaped) = solve(SaddlePolicy::Escape);
+    assert_eq!(escaped.negative_curvature_steps, 1);
+    let transverse = minimum[1].hypot(minimum[2]);
+    // The buckled minimiser: inertia (1 N/m) holds it a little short of √(1.2² − 1) = 0.66 m.
+    assert!(transverse > 0.5 && transverse < 0.67, "{minimum:?}");
+    assert!(!lowered(minimum), "{minimum:?} is a minimum");
+    assert!(
+        g(minimum) < g(saddle) - 1.0,
+        "{} against {}",
+        g(minimum),
+        g(saddle)
+    );
+    // Its cost: the check's factorisation of H and of the projected Hessian, and the solves
+    // of the Lanczos run.
+    assert!(escaped.numeric_factorizations >= kept.numeric_factorizations + 2);
+}
+
 /// The Levenberg–Marquardt and trust-region strategies converge fast near the solution too: on
 /// the stretched chain the gradient falls superlinearly over the last resolved iterations.
 #[test]
@@ -653,9 +740,12 @@ fn a_long_adaptive_step_hands_over_to_the_trust_region() {
         longest(&hybrid),
         longest(&adaptive)
     );
+    // Both converge every step, on a buckling cloth that may pick another of its nearly equal
+    // minima: 5.8 mm apart after 30 steps (3.1 mm with `saddles = "accept"`, where the
+    // hybrid's step 8 ends at a saddle instead of buckling there).
     let d = common::max_diff(&x, &x_adaptive);
     eprintln!("d {d:e}");
-    assert!(d < 5e-3, "{d:e}");
+    assert!(d < 1e-2, "{d:e}");
 }
 
 /// `preconditioner_precision = "single"`: the trust region's preconditioner factorised in f32.

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 15] = [
+const KEYWORDS: [(&str, &str, Kind); 16] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -44,6 +44,7 @@ const KEYWORDS: [(&str, &str, Kind); 15] = [
     ("modification", "solver.modification", Kind::Text),
     ("fallback", "solver.fallback", Kind::Text),
     ("on_unconverged", "solver.on_unconverged", Kind::Text),
+    ("saddles", "solver.saddles", Kind::Text),
     ("resolution", "cloth.resolution", Kind::Integer),
 ];
 
@@ -117,6 +118,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                         "modification" => solver.modification = Some(v),
                         "fallback" => solver.fallback = Some(v),
                         "on_unconverged" => solver.on_unconverged = Some(v),
+                        "saddles" => solver.saddles = Some(v),
                         _ => solver.hessian = Some(v),
                     }
                 }
@@ -529,7 +531,7 @@ impl PyScene {
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
     /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner`,
     /// `preconditioner_precision`, `tension`, `modification`, `fallback`, `on_unconverged`,
-    /// `resolution`.
+    /// `saddles`, `resolution`.
     #[staticmethod]
     #[pyo3(signature = (spec, **overrides))]
     fn load(spec: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -852,6 +854,13 @@ impl PyScene {
     #[getter]
     fn on_unconverged(&self) -> &'static str {
         self.scene.solver.on_unconverged.name()
+    }
+    /// What a trust-region step that converges where its Hessian may be indefinite does:
+    /// `escape` (tell a minimiser from a saddle, leave a saddle along negative curvature;
+    /// default) or `accept` (end there).
+    #[getter]
+    fn saddles(&self) -> &'static str {
+        self.scene.solver.saddles.name()
     }
 
     /// A simulation of the scene at its initial state, with `energies` (objects with

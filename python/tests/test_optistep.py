@@ -84,6 +84,10 @@ def test_bad_input_raises_value_error_naming_the_keyword():
     assert optistep.Scene.load("cloth").on_unconverged == "error"
     assert optistep.Scene.load("cloth", on_unconverged="fallback-then-accept").on_unconverged \
         == "fallback-then-accept"
+    with pytest.raises(ValueError, match=r"^saddles: unknown policy `ignore`"):
+        optistep.Scene.load("cloth", saddles="ignore")
+    assert optistep.Scene.load("cloth").saddles == "escape"
+    assert optistep.Scene.load("cloth", saddles="accept").saddles == "accept"
     with pytest.raises(ValueError, match=r"^dtt: unknown keyword argument"):
         optistep.Scene.load("cloth", dtt=0.01)
     with pytest.raises(ValueError, match=r"neither a file nor a built-in scene"):
@@ -621,3 +625,19 @@ def test_fallback_then_accept_keeps_a_step_neither_strategy_converges():
     alone = first("accept")
     assert alone["status"] == "unconverged"
     assert (alone["fallbacks"], alone["newton_iterations"]) == (0, 5)
+
+
+def test_a_saddle_the_benchmark_cloth_stops_at_is_left_under_the_default():
+    # The 32² benchmark cloth's step 8 converges, under `saddles="accept"`, at a compressed
+    # state whose Hessian is indefinite (a saddle of the step's potential); under the default
+    # `escape` the solver leaves it along negative curvature once, and the cloth follows
+    # another path from there.
+    def run(**keys):
+        sim = optistep.Scene.load("bench-cloth", resolution=32, **keys).simulation()
+        escapes = sum(sim.step()["negative_curvature_steps"] for _ in range(10))
+        return escapes, sim.positions
+
+    escaped, x_escape = run()
+    kept, x_kept = run(saddles="accept")
+    assert (escaped, kept) == (1, 0)
+    assert np.abs(x_escape - x_kept).max() > 1e-6

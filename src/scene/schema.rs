@@ -12,7 +12,8 @@ use crate::energy::{
 use crate::integrator::Method;
 use crate::io::Num;
 use crate::solver::{
-    HessianStrategy, InitialGuess, LineSearchKind, Parallelism, SolverSettings, UnconvergedPolicy,
+    HessianStrategy, InitialGuess, LineSearchKind, Parallelism, SaddlePolicy, SolverSettings,
+    UnconvergedPolicy,
 };
 use crate::System;
 use nalgebra::Vector3;
@@ -162,6 +163,8 @@ pub struct SolverKeys {
     pub modification: Option<String>,
     /// `fallback`
     pub fallback: Option<String>,
+    /// `saddles`
+    pub saddles: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -528,6 +531,9 @@ impl SolverKeys {
         }
         if let Some(o) = &self.ordering {
             s.ordering = crate::solver::ordering::Ordering::parse(o, "solver.ordering")?;
+        }
+        if let Some(p) = &self.saddles {
+            s.saddles = SaddlePolicy::parse(p, "solver.saddles")?;
         }
         if let Some(f) = &self.fallback {
             s.fallback = HessianStrategy::parse_fallback(f, "solver.fallback")?;

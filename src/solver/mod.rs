@@ -12,7 +12,9 @@
 //!    allow (barrier filters) and the optional displacement cap;
 //! 4. stop when the Newton step, mapped onto `xⁿ⁺¹` and divided by `h`, satisfies
 //!    `‖Δx‖∞ / h < tolerance` (m/s: the IPC criterion), or when the gradient has fallen to
-//!    `gradient_tolerance · ‖∇g(y₀)‖∞` — [`Criterion`] says which fired — or at the iteration cap.
+//!    `gradient_tolerance · ‖∇g(y₀)‖∞` — [`Criterion`] says which fired — or at the iteration cap;
+//!    a trust-region step the step test would end where `H` may be indefinite is first told
+//!    from a saddle, and leaves one along negative curvature ([`SaddlePolicy`]).
 //!
 //! [`Newton`] implements argmin's `Solver` trait; [`StepStats`] counts everything it does.
 //!
@@ -28,6 +30,7 @@ mod levenberg;
 mod line_search;
 pub mod linear;
 mod modified_ldlt;
+mod negative_curvature;
 mod newton;
 pub mod ordering;
 mod stats;
@@ -357,6 +360,46 @@ impl UnconvergedPolicy {
     }
 }
 
+/// What a converged step does where it may have stopped at a saddle of `g`.
+///
+/// The step-size test certifies a stationary point; a trust-region step whose CG converged
+/// with a preconditioner that is not a factor of the unshifted Hessian `H` (it failed to
+/// factorise) may have stopped at a saddle — a compressed cloth whose buckling modes the
+/// gradient, by symmetry, does not see. Directions that are exact or shifted Newton solves
+/// are not checked (their factorisation already says whether `H` is positive definite).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SaddlePolicy {
+    /// Factorise `H` at such a step: positive definite, the step ends (and the factor
+    /// preconditions the next); indefinite, the most negative curvature of `(H, P)` is found
+    /// by Lanczos and the step goes on from a point along it where `g` is lower (at most three
+    /// times a step). Default.
+    #[default]
+    Escape,
+    /// End the step at any point the test certifies, saddle or not.
+    Accept,
+}
+
+impl SaddlePolicy {
+    /// Every policy, in the order the scene-file reference lists them.
+    pub const ALL: [SaddlePolicy; 2] = [SaddlePolicy::Escape, SaddlePolicy::Accept];
+
+    /// `escape` or `accept`.
+    pub fn name(self) -> &'static str {
+        match self {
+            SaddlePolicy::Escape => "escape",
+            SaddlePolicy::Accept => "accept",
+        }
+    }
+
+    /// Parses a policy's [`SaddlePolicy::name`], or an error naming `setting` and the choices.
+    pub fn parse(name: &str, setting: &str) -> Result<Self, ModelError> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| unknown_name(setting, "policy", name, &Self::ALL.map(Self::name)))
+    }
+}
+
 /// Where Newton starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum InitialGuess {
@@ -479,6 +522,10 @@ pub struct SolverSettings {
     /// [`HessianStrategy::Progressive`]: membranes stiffer than `stiff-cloth-1000`, where
     /// `adaptive`'s shifted steps stall at the first step, converge with it.
     pub fallback: Option<HessianStrategy>,
+    /// What a converged trust-region step does where its Hessian may be indefinite (its
+    /// preconditioner is not a factor of `H`): [`SaddlePolicy::Escape`] (default) tells a
+    /// minimiser from a saddle and leaves a saddle along negative curvature.
+    pub saddles: SaddlePolicy,
 }
 
 impl Default for SolverSettings {
@@ -507,6 +554,7 @@ impl Default for SolverSettings {
             tension: Tension::Mixed,
             modification: Modification::Shift,
             fallback: Some(HessianStrategy::Progressive),
+            saddles: SaddlePolicy::Escape,
         }
     }
 }

@@ -4,9 +4,10 @@ use super::assembly::HessianPattern;
 use super::krylov;
 use super::line_search::{self, Accepted};
 use super::linear::SparseCholesky;
+use super::negative_curvature::{escape_length, SaddleCheck};
 use super::{
     Criterion, HessianMode, HessianStrategy, IncrementalPotential, IterationRecord, Modification,
-    SolverSettings, StepStats,
+    SaddlePolicy, SolverSettings, StepStats,
 };
 use argmin::core::{
     ArgminError, Error, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV,
@@ -600,6 +601,10 @@ const PROGRESSIVE_NEAR: f64 = 100.0;
 /// it still does, after 8 it converges in 63, after 16 in 74.
 const MIXED_ITERATIONS: usize = 8;
 
+/// Saddles a step may leave along negative curvature before a converged iterate is taken as
+/// it stands (each check costs a factorisation or two and a Lanczos run).
+const MAX_ESCAPES: usize = 3;
+
 /// Newton–Raphson with a line search on the incremental potential: see the
 /// [module docs](crate::solver). Run it through argmin's `Executor`, or let
 /// [`crate::Simulation`] do so.
@@ -1010,6 +1015,58 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             }
         }
 
+        // A converged trust-region step whose factor is not `H`'s may have stopped at a
+        // saddle: `H` is factorised to tell, and where it is indefinite the step leaves along
+        // its most negative curvature instead of ending (`negative_curvature`).
+        let mut escape = None;
+        // The history keeps the trust region's exit and radius of this iteration's CG solve,
+        // whether or not its direction is replaced by an escape.
+        let trust_record = trust.as_ref().map(|t| (t.step.exit, t.step.radius));
+        if self.step_converged
+            && trust.is_some()
+            && !self.cache.tr.of_hessian
+            && self.settings.saddles == SaddlePolicy::Escape
+            && self.stats.negative_curvature_steps < MAX_ESCAPES
+        {
+            if let SaddleCheck::Saddle { v, theta } =
+                self.cache
+                    .saddle_check(ip, y.as_slice(), &grad, &self.settings, &mut self.stats)
+            {
+                let t = Instant::now();
+                let bound = ip.max_step_fraction(y.as_slice(), v.as_slice());
+                let cap = self
+                    .settings
+                    .max_step
+                    .map_or(f64::INFINITY, |c| c / v.amax());
+                let radius = self.cache.tr.radius.unwrap_or(1.0);
+                let start = line_search::Start {
+                    y: &y,
+                    cost,
+                    grad: &grad,
+                    d: &v,
+                    alpha_max: bound.min(cap),
+                };
+                let found = escape_length(ip, start, theta, radius, &mut self.stats);
+                self.stats.timings.line_search += t.elapsed();
+                if let Some((alpha, c_new)) = found {
+                    self.step_converged = false;
+                    self.stats.negative_curvature_steps += 1;
+                    self.cache.tr.radius = Some(radius.max(alpha));
+                    escape = Some((v * alpha, c_new));
+                }
+            }
+        }
+        let (d, fraction, trust, dnorm, residual) = match &escape {
+            Some((step, _)) => {
+                let step = step.clone();
+                let residual = step_residual(&step);
+                self.stats.step_residual = residual;
+                let dnorm = step.amax();
+                (step, 1.0, None, dnorm, residual)
+            }
+            None => (d, fraction, trust, dnorm, residual),
+        };
+
         let t = Instant::now();
         let mut alpha_max = fraction.min(1.0);
         if let Some(cap) = self.settings.max_step {
@@ -1029,7 +1086,16 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             d: &d,
             alpha_max,
         };
-        let accepted = line_search::search(self.settings.line_search, ip, start, &mut self.stats);
+        let accepted = match escape {
+            // The escape's own search accepted `y + d`.
+            Some((_, c_new)) => Ok(Accepted {
+                y: &y + &d,
+                cost: c_new,
+                gradient: None,
+                alpha: 1.0,
+            }),
+            None => line_search::search(self.settings.line_search, ip, start, &mut self.stats),
+        };
         self.stats.timings.line_search += t.elapsed();
         match accepted {
             Ok(Accepted {
@@ -1053,7 +1119,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         },
                         step_bound: alpha_max,
                         inner_iterations: self.stats.inner_iterations - inner_before,
-                        trust_region: trust.as_ref().map(|t| (t.step.exit, t.step.radius)),
+                        trust_region: trust_record,
                         newton_estimate: estimate_residual,
                     });
                 }

@@ -185,6 +185,9 @@ pub struct StepStats {
     /// [`SolverSettings::fallback`](super::SolverSettings::fallback) (every other counter
     /// includes their work)
     pub fallbacks: usize,
+    /// iterations that left a converged iterate — a saddle of `g`, its Hessian indefinite —
+    /// along a direction of negative curvature ([`SolverSettings::saddles`](super::SolverSettings::saddles))
+    pub negative_curvature_steps: usize,
     /// whether a Hessian was assembled at all
     pub hessian_assembled: bool,
     /// final `‖Δx‖∞ / h`, m/s
@@ -205,7 +208,7 @@ pub struct StepStats {
 impl StepStats {
     /// Every counter of the step by its field name, in the order `stats.csv` and Python's
     /// statistics list them: the one list both are written from.
-    pub fn counts(&self) -> [(&'static str, usize); 18] {
+    pub fn counts(&self) -> [(&'static str, usize); 19] {
         [
             ("newton_iterations", self.newton_iterations),
             ("ls_evaluations", self.ls_evaluations),
@@ -225,6 +228,7 @@ impl StepStats {
             ("stiffenings", self.stiffenings),
             ("unconfirmed_convergence", self.unconfirmed_convergence),
             ("fallbacks", self.fallbacks),
+            ("negative_curvature_steps", self.negative_curvature_steps),
         ]
     }
 
@@ -234,7 +238,7 @@ impl StepStats {
     pub fn absorb(&mut self, earlier: StepStats) {
         let (mine, theirs) = (self.counts(), earlier.counts());
         // Field by field in `counts`' order: one more counter there fails to compile here.
-        let [newton_iterations, ls_evaluations, ls_gradient_evaluations, symbolic_factorizations, numeric_factorizations, solves, inner_iterations, reused_factorizations, warm_start_iterations, regularizations, projections, gradient_fallbacks, non_descent_directions, non_finite_trials, line_search_failures, stiffenings, unconfirmed_convergence, fallbacks] =
+        let [newton_iterations, ls_evaluations, ls_gradient_evaluations, symbolic_factorizations, numeric_factorizations, solves, inner_iterations, reused_factorizations, warm_start_iterations, regularizations, projections, gradient_fallbacks, non_descent_directions, non_finite_trials, line_search_failures, stiffenings, unconfirmed_convergence, fallbacks, negative_curvature_steps] =
             std::array::from_fn(|i| mine[i].1 + theirs[i].1);
         *self = StepStats {
             newton_iterations,
@@ -255,6 +259,7 @@ impl StepStats {
             stiffenings,
             unconfirmed_convergence,
             fallbacks,
+            negative_curvature_steps,
             hessian_assembled: self.hessian_assembled || earlier.hessian_assembled,
             timings: Timings {
                 assembly: self.timings.assembly + earlier.timings.assembly,
@@ -318,6 +323,7 @@ mod tests {
             stiffenings: 16,
             unconfirmed_convergence: 17,
             fallbacks: 18,
+            negative_curvature_steps: 19,
             ..Default::default()
         };
         assert!(s.counts().iter().enumerate().all(|(i, &(_, c))| c == i + 1));

@@ -97,6 +97,9 @@ pub(crate) struct TrustRegion {
     pub mu: f64,
     /// inner iterations of the last solve
     pub last_inner: usize,
+    /// whether the factor is of the unshifted exact Hessian `H` (of the iterate it was
+    /// factorised at): then `H` was positive definite there
+    pub of_hessian: bool,
 }
 
 /// A trust-region direction and what produced it.
@@ -115,8 +118,10 @@ impl NewtonCache {
         self.tr.first = true;
     }
 
-    /// Factorises the projected Hessian at `y` as the preconditioner. `false` if even that
-    /// fails (then the caller falls back to the shifted exact Hessian).
+    /// Refactorises the preconditioner at `y`: the shifted exact Hessian
+    /// (`preconditioner = "shifted"`), `H` itself where it factorises (`"exact"`), else the
+    /// projected Hessian. `false` if even that fails (then the caller falls back to the
+    /// shifted exact Hessian).
     fn refactor_preconditioner(
         &mut self,
         ip: &IncrementalPotential,
@@ -125,7 +130,6 @@ impl NewtonCache {
         stats: &mut StepStats,
     ) -> bool {
         let shifted = settings.preconditioner == Preconditioner::Shifted;
-        let filter = settings.filter.mode();
         let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
             return false;
         };
@@ -155,21 +159,51 @@ impl NewtonCache {
                 if ok {
                     self.tr.mu = mu;
                     self.tr.factored = true;
+                    self.tr.of_hessian = mu == 0.0;
                     return true;
                 }
                 mu = if mu == 0.0 { 1e-8 } else { mu * 10.0 };
             }
         }
-        if settings.preconditioner == Preconditioner::Exact {
-            let t = Instant::now();
-            stats.numeric_factorizations += 1;
-            let ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
-            stats.timings.factorization += t.elapsed();
-            if ok {
-                self.tr.factored = true;
-                return true;
-            }
+        if settings.preconditioner == Preconditioner::Exact && self.factor_hessian(stats) {
+            return true;
         }
+        self.factor_projected(ip, y, settings, stats)
+    }
+
+    /// Factorises the unshifted exact Hessian (the assembled `values`) as the preconditioner:
+    /// `true` if it is positive definite (then `P = H`).
+    pub(crate) fn factor_hessian(&mut self, stats: &mut StepStats) -> bool {
+        let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
+            return false;
+        };
+        let t = Instant::now();
+        stats.numeric_factorizations += 1;
+        let ok = chol.factorize(&pattern.col_ptr, &pattern.row_idx, &self.values);
+        stats.timings.factorization += t.elapsed();
+        if ok {
+            self.tr.factored = true;
+            self.tr.of_hessian = true;
+        }
+        ok
+    }
+
+    /// Assembles the projected Hessian at `y` into the preconditioner's values and factorises
+    /// it (in f32 where [`SINGLE_MAX_CONDITION`] allows). `false` if even that fails.
+    pub(crate) fn factor_projected(
+        &mut self,
+        ip: &IncrementalPotential,
+        y: &[f64],
+        settings: &SolverSettings,
+        stats: &mut StepStats,
+    ) -> bool {
+        let filter = settings.filter.mode();
+        let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
+            return false;
+        };
+        self.last_mu = 0.0;
+        self.shifted = false;
+        self.tr.of_hessian = false;
         let t = Instant::now();
         let map = ip.dof_map();
         ip.with_full(y, |x| {

@@ -123,6 +123,10 @@ pub struct Overrides {
     /// other strategy, none)
     #[arg(long)]
     pub fallback: Option<String>,
+    /// trust-region steps that converge where the Hessian may be indefinite: tell a minimiser
+    /// from a saddle and leave a saddle along negative curvature (escape), or end there (accept)
+    #[arg(long)]
+    pub saddles: Option<String>,
     /// cloth resolution (vertices per side), for [cloth] scenes
     #[arg(long)]
     pub resolution: Option<usize>,
@@ -208,6 +212,7 @@ impl Overrides {
                 "solver.modification",
             ),
             (o.fallback.is_some(), "--fallback", "solver.fallback"),
+            (o.saddles.is_some(), "--saddles", "solver.saddles"),
         ]
         .into_iter()
         .filter(|(given, ..)| *given)
@@ -298,6 +303,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         tension: o.tension.clone(),
         modification: o.modification.clone(),
         fallback: o.fallback.clone(),
+        saddles: o.saddles.clone(),
     };
     scene.apply_overrides(&integrator, &solver, o.resolution, &names)
 }
