@@ -130,6 +130,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 format!("{:.3e}", before - r.energy)
             };
             let (exit, radius) = match r.trust_region {
+                // The converged trust-region step was a saddle, left along negative curvature.
+                Some((_, radius)) if r.negative_curvature.is_some() => {
+                    ("saddle-escape", format!("{radius:.3e}"))
+                }
                 Some((exit, radius)) => (exit.name(), format!("{radius:.3e}")),
                 None => ("-", "-".to_string()),
             };

@@ -316,6 +316,7 @@ fn a_converged_saddle_is_left_along_negative_curvature() {
             tolerance: 1e-8,
             gradient_tolerance: 0.0,
             saddles,
+            record_history: true,
             ..Default::default()
         };
         let mut sim =
@@ -347,8 +348,18 @@ fn a_converged_saddle_is_left_along_negative_curvature() {
     // On the line to the bit, and a saddle there: a transverse nudge lowers g.
     assert_eq!((saddle[1], saddle[2]), (0.0, 0.0));
     assert!(lowered(saddle), "{saddle:?} is a saddle");
+    assert!(kept.history.iter().all(|r| r.negative_curvature.is_none()));
     let (minimum, escaped) = solve(SaddlePolicy::Escape);
     assert_eq!(escaped.negative_curvature_steps, 1);
+    // The history marks the escape: one iteration, on transverse curvature of about
+    // 2k(1 − L/ℓ) ≈ −40 N/m against the projected preconditioner's inertia of 1 N/m.
+    let thetas: Vec<f64> = escaped
+        .history
+        .iter()
+        .filter_map(|r| r.negative_curvature)
+        .collect();
+    assert_eq!(thetas.len(), 1);
+    assert!(thetas[0] < -10.0, "θ = {}", thetas[0]);
     let transverse = minimum[1].hypot(minimum[2]);
     // The buckled minimiser: inertia (1 N/m) holds it a little short of √(1.2² − 1) = 0.66 m.
     assert!(transverse > 0.5 && transverse < 0.67, "{minimum:?}");

@@ -1052,12 +1052,12 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     self.step_converged = false;
                     self.stats.negative_curvature_steps += 1;
                     self.cache.tr.radius = Some(radius.max(alpha));
-                    escape = Some((v * alpha, c_new));
+                    escape = Some((v * alpha, c_new, theta));
                 }
             }
         }
         let (d, fraction, trust, dnorm, residual) = match &escape {
-            Some((step, _)) => {
+            Some((step, ..)) => {
                 let step = step.clone();
                 let residual = step_residual(&step);
                 self.stats.step_residual = residual;
@@ -1086,11 +1086,11 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             d: &d,
             alpha_max,
         };
-        let accepted = match escape {
+        let accepted = match &escape {
             // The escape's own search accepted `y + d`.
-            Some((_, c_new)) => Ok(Accepted {
+            Some((_, c_new, _)) => Ok(Accepted {
                 y: &y + &d,
-                cost: c_new,
+                cost: *c_new,
                 gradient: None,
                 alpha: 1.0,
             }),
@@ -1121,6 +1121,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         inner_iterations: self.stats.inner_iterations - inner_before,
                         trust_region: trust_record,
                         newton_estimate: estimate_residual,
+                        negative_curvature: escape.as_ref().map(|e| e.2),
                     });
                 }
                 if self.settings.record_model_fidelity {

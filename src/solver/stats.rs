@@ -118,6 +118,11 @@ pub struct IterationRecord {
     /// passes too, so an iteration with `step_residual` below the tolerance and this above it
     /// was not its step's last (`None` where no estimate was needed)
     pub newton_estimate: Option<f64>,
+    /// `θ = vᵀHv / vᵀPv` (`< 0`) of the direction of negative curvature along which this
+    /// iteration left a converged saddle instead of ending the step
+    /// ([`super::SaddlePolicy::Escape`]); its `step_residual` is that of the escape step.
+    /// `None` for every other iteration
+    pub negative_curvature: Option<f64>,
 }
 
 impl IterationRecord {
@@ -302,6 +307,7 @@ mod tests {
             inner_iterations: 0,
             trust_region: None,
             newton_estimate: None,
+            negative_curvature: None,
         };
         let mut s = StepStats {
             step: 7,
