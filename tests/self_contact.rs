@@ -168,14 +168,30 @@ fn a_coarse_cloth_does_not_sag_through_a_sphere() {
     );
 }
 
-/// A folder of its own under the system's temporary one, for mesh files.
-fn folder(name: &str) -> std::path::PathBuf {
+/// A folder of its own under the system's temporary one, for mesh files; removed with its
+/// files when the test ends, passed or failed.
+struct Folder(std::path::PathBuf);
+
+impl std::ops::Deref for Folder {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Folder {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn folder(name: &str) -> Folder {
     let d = std::env::temp_dir().join(format!(
         "optistep-self-contact-{name}-{}",
         std::process::id()
     ));
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Folder(d)
 }
 
 /// A small cloth over a mesh collider read from `file` in `dir`.
