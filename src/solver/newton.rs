@@ -1056,15 +1056,15 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 }
             }
         }
-        let (d, fraction, trust, dnorm, residual) = match &escape {
-            Some((step, ..)) => {
-                let step = step.clone();
+        // An escape replaces the direction by its step, already searched: `(g(y + d), θ)`.
+        let (d, fraction, trust, dnorm, residual, escape) = match escape {
+            Some((step, c_new, theta)) => {
                 let residual = step_residual(&step);
                 self.stats.step_residual = residual;
                 let dnorm = step.amax();
-                (step, 1.0, None, dnorm, residual)
+                (step, 1.0, None, dnorm, residual, Some((c_new, theta)))
             }
-            None => (d, fraction, trust, dnorm, residual),
+            None => (d, fraction, trust, dnorm, residual, None),
         };
 
         let t = Instant::now();
@@ -1086,11 +1086,11 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             d: &d,
             alpha_max,
         };
-        let accepted = match &escape {
+        let accepted = match escape {
             // The escape's own search accepted `y + d`.
-            Some((_, c_new, _)) => Ok(Accepted {
+            Some((c_new, _)) => Ok(Accepted {
                 y: &y + &d,
-                cost: *c_new,
+                cost: c_new,
                 gradient: None,
                 alpha: 1.0,
             }),
@@ -1121,7 +1121,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                         inner_iterations: self.stats.inner_iterations - inner_before,
                         trust_region: trust_record,
                         newton_estimate: estimate_residual,
-                        negative_curvature: escape.as_ref().map(|e| e.2),
+                        negative_curvature: escape.map(|(_, theta)| theta),
                     });
                 }
                 if self.settings.record_model_fidelity {
