@@ -1409,10 +1409,26 @@ fn export_hessian_times_the_ordering_asked_for() {
             .unwrap_or_else(|| panic!("no timing line in {text}"))
             .to_string();
         assert!(line.contains(&format!("supernodal, {ordering},")), "{line}");
+        // The solver's own factorisation on one and two threads is timed against faer's, and
+        // solves the same system to rounding.
+        for threads in ["1 thread)", "2 threads)"] {
+            let own = text
+                .lines()
+                .find(|l| l.starts_with("optistep's L Lᵀ") && l.contains(threads))
+                .unwrap_or_else(|| panic!("no line for {threads} in {text}"));
+            let differs: f64 = own
+                .split("differs from faer's by ")
+                .nth(1)
+                .and_then(|t| t.split(' ').next())
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("no difference in {own}"));
+            assert!(differs < 1e-10, "{own}");
+        }
         // The bounded modified factorisation of the same (positive definite) matrix is timed
         // too; the command fails if it does.
         assert!(
-            text.lines().any(|l| l.starts_with("modified L D Lᵀ")),
+            text.lines()
+                .any(|l| l.starts_with("optistep's modified L D Lᵀ")),
             "no modified factorisation line in {text}"
         );
         let nnz: usize = line.rsplit(' ').next().unwrap().parse().unwrap();

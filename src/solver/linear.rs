@@ -13,23 +13,36 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw,
+    SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
-use super::modified_ldlt::{gmw_bound, ModifiedLdlt, PivotRule};
+use super::modified_ldlt::{gmw_bound, PivotRule};
+use super::supernodal::{Elimination, Supernodal};
 
-/// Parallelism of the factorisation (sequential by default; the README's speed section says
-/// when threads pay).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+/// Threads of the f64 factorisations and solves (`supernodal`: the elimination tree split
+/// into two halves that run at once; the result is the same for every choice, only the time
+/// differs). faer's own kernels (the f32 preconditioner) stay sequential: its rayon
+/// parallelism was slower than one thread on every size measured (README, *Speed*).
+///
+/// The default is every core (`Threads(0)`): on the benchmark cloth at N = 81 two threads
+/// took the step from 460 to 375 ms in one pair of runs (README, *Speed*), and factors of
+/// fewer than 3e5 entries stay on one thread.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Parallelism {
-    /// One thread (default).
-    #[default]
+    /// One thread.
     Sequential,
-    /// Rayon's global pool with this many threads (0 = all cores).
+    /// This many threads (0 = all cores, the default); the split uses at most two.
     Threads(usize),
+}
+
+impl Default for Parallelism {
+    fn default() -> Self {
+        Parallelism::Threads(0)
+    }
 }
 
 impl Parallelism {
@@ -46,10 +59,12 @@ impl Parallelism {
         }
     }
 
-    pub(crate) fn par(self) -> Par {
+    /// The thread count: 1, `n`, or the machine's cores for `Threads(0)`.
+    pub(crate) fn threads(self) -> usize {
         match self {
-            Parallelism::Sequential => Par::Seq,
-            Parallelism::Threads(n) => Par::rayon(n),
+            Parallelism::Sequential => 1,
+            Parallelism::Threads(0) => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            Parallelism::Threads(n) => n,
         }
     }
 }
@@ -65,15 +80,18 @@ pub struct SparseCholesky {
     /// the right-hand side of a single-precision solve
     rhs_single: Vec<f32>,
     buffer: MemBuffer,
+    /// faer's parallelism (sequential: see [`Parallelism`])
     par: Par,
+    /// threads of our own supernodal factorisations and solves
+    threads: usize,
     factored: Option<Precision>,
     /// `D` of a modified factorisation of `D A D` ([`SparseCholesky::factorize_modified`]),
     /// empty otherwise; solves apply it on both sides
     scaling: Vec<f64>,
     /// the scaled values `D A D` (scratch of [`SparseCholesky::factorize_modified`])
     values_scaled: Vec<f64>,
-    /// the scatter map and scratch of [`SparseCholesky::factorize_modified`]
-    modified: ModifiedLdlt,
+    /// the scatter map, tree split and scratch of our own supernodal factorisations
+    supernodal: Supernodal,
 }
 
 /// The arithmetic a factorisation is computed in.
@@ -166,7 +184,7 @@ impl SparseCholesky {
             },
         )
         .map_err(|e| format!("symbolic analysis failed: {e:?}"))?;
-        let par = parallelism.par();
+        let par = Par::Seq;
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, par),
@@ -181,10 +199,11 @@ impl SparseCholesky {
             buffer: MemBuffer::new(req),
             symbolic,
             par,
+            threads: parallelism.threads(),
             factored: None,
             scaling: Vec::new(),
             values_scaled: Vec::new(),
-            modified: ModifiedLdlt::default(),
+            supernodal: Supernodal::default(),
         })
     }
 
@@ -203,9 +222,43 @@ impl SparseCholesky {
         self.factor.len()
     }
 
-    /// Factorises `A = L Lᵀ` for the lower triangle `values` on the analysed pattern. Returns
-    /// `false` if `A` is not (numerically) positive definite.
+    /// Factorises `A = L Lᵀ` for the lower triangle `values` on the analysed pattern, by our
+    /// own supernodal elimination (`supernodal`; on two threads where the elimination tree
+    /// splits and [`Parallelism`] allows). Returns `false` if `A` is not (numerically)
+    /// positive definite, having stopped at the first pivot that is not positive.
     pub fn factorize(&mut self, col_ptr: &[usize], row_idx: &[usize], values: &[f64]) -> bool {
+        if !self.is_supernodal() {
+            return self.factorize_reference(col_ptr, row_idx, values);
+        }
+        self.scaling.clear();
+        let ok = self
+            .supernodal
+            .factorize(
+                &self.symbolic,
+                &mut self.factor,
+                (col_ptr, row_idx, values),
+                Elimination::Cholesky,
+                self.threads,
+            )
+            .is_ok();
+        self.factored = ok.then_some(Precision::Double);
+        ok
+    }
+
+    /// Whether faer's analysis is supernodal — always, but for a diagonal pattern (no
+    /// elimination updates), which faer analyses simplicially; that one faer factorises.
+    fn is_supernodal(&self) -> bool {
+        matches!(self.symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_))
+    }
+
+    /// [`SparseCholesky::factorize`] by faer's own numeric `L Lᵀ` (sequential), the reference
+    /// `optistep export-hessian --time` compares against; the factor is the same to rounding.
+    pub fn factorize_reference(
+        &mut self,
+        col_ptr: &[usize],
+        row_idx: &[usize],
+        values: &[f64],
+    ) -> bool {
         self.scaling.clear();
         let ok = numeric_llt(
             &self.symbolic,
@@ -238,6 +291,9 @@ impl SparseCholesky {
     /// With `D = W^{-1/2}` for a positive diagonal `W`, a threshold in `D A D`'s units is
     /// relative to `W` at every DOF alike: the inertia `W = M/(c h²)` makes it a fraction of
     /// each node's own mass term.
+    ///
+    /// A diagonal pattern (analysed simplicially by faer) has no modified factorisation here:
+    /// `false`, and the solver projects instead.
     pub fn factorize_modified(
         &mut self,
         (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
@@ -245,6 +301,10 @@ impl SparseCholesky {
         floor: f64,
         pivot: f64,
     ) -> bool {
+        if !self.is_supernodal() {
+            self.factored = None;
+            return false;
+        }
         self.values_scaled.clear();
         self.values_scaled.extend_from_slice(values);
         for (col, &dc) in scaling.iter().enumerate() {
@@ -258,13 +318,13 @@ impl SparseCholesky {
             beta_squared: gmw_bound(col_ptr, row_idx, &self.values_scaled),
         };
         let ok = self
-            .modified
+            .supernodal
             .factorize(
                 &self.symbolic,
                 &mut self.factor,
                 (col_ptr, row_idx, &self.values_scaled),
-                rule,
-                self.par,
+                Elimination::Modified(rule),
+                self.threads,
             )
             .is_ok();
         self.factored = ok.then_some(Precision::Double);
@@ -310,7 +370,7 @@ impl SparseCholesky {
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         match self.factored {
             Some(Precision::Double) => {
-                if self.scaling.is_empty() {
+                if !self.is_supernodal() {
                     triangular_solves(
                         &self.symbolic,
                         &self.factor,
@@ -318,6 +378,9 @@ impl SparseCholesky {
                         self.par,
                         &mut self.buffer,
                     );
+                } else if self.scaling.is_empty() {
+                    self.supernodal
+                        .solve_in_place(&self.symbolic, &self.factor, rhs, self.threads);
                 } else {
                     for (r, d) in rhs.iter_mut().zip(&self.scaling) {
                         *r *= d;

@@ -34,6 +34,7 @@ mod negative_curvature;
 mod newton;
 pub mod ordering;
 mod stats;
+mod supernodal;
 mod trust_region;
 mod warm_start;
 
@@ -476,7 +477,8 @@ pub struct SolverSettings {
     /// [`StepStats::model_fidelity`] ([`model_fidelity`]; default false: it costs a gradient
     /// and a Hessian quadratic form per term and iteration)
     pub record_model_fidelity: bool,
-    /// threads for the factorisation (default sequential)
+    /// threads of the factorisations and solves (default every core; the result does not
+    /// depend on it)
     pub parallelism: Parallelism,
     /// Newton's starting point (default the predictor)
     pub initial_guess: InitialGuess,
@@ -540,7 +542,7 @@ impl Default for SolverSettings {
             max_step: None,
             record_history: false,
             record_model_fidelity: false,
-            parallelism: Parallelism::Sequential,
+            parallelism: Parallelism::default(),
             initial_guess: InitialGuess::Predictor,
             refactor_after: 10,
             inner_tolerance: 1e-3,

@@ -22,19 +22,17 @@
 //! factor in faer's supernodal `L D Lᵀ` layout (each supernode a column-major panel: `D` on
 //! the diagonal of its top block, unit `L` below), so faer's `LdltRef` solves with it.
 //!
-//! The elimination is right-looking between supernodes (each pushes `L_R D L_Rᵀ` of its
-//! off-diagonal rows `R` to the ancestors that own them) and blocked within a panel: a block
-//! of columns is eliminated column by column over the panel's full height (so `θ_j` is
-//! known before `d_j` is chosen), then the rest of the panel is updated by one product.
+//! The elimination between supernodes is `supernodal`'s (right-looking: each pushes
+//! `L_R D L_Rᵀ` of its off-diagonal rows `R` to the ancestors that own them, sequentially or
+//! split between two threads); this module gives the rule and the panel's elimination,
+//! blocked: a block of columns is eliminated column by column over the panel's full height
+//! (so `θ_j` is known before `d_j` is chosen), then the rest of the panel is updated by one
+//! product.
 
+use super::supernodal::{Breakdown, BLOCK};
 use faer::linalg::matmul::matmul;
-use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::reborrow::{Reborrow, ReborrowMut};
-use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
-use faer::{Accum, MatMut, MatRef, Par};
-
-/// Columns eliminated one by one before the rest of a panel is updated by a product.
-const BLOCK: usize = 32;
+use faer::{Accum, MatMut, Par};
 
 /// What the pivots of a modified factorisation obey.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -69,189 +67,17 @@ pub(crate) fn gmw_bound(col_ptr: &[usize], row_idx: &[usize], values: &[f64]) ->
     gamma.max(off).max(f64::EPSILON)
 }
 
-/// A non-finite pivot or column: the input held a non-finite value.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct NonFinite;
-
-/// The scatter map and scratch of modified factorisations on one symbolic analysis.
-#[derive(Debug, Default)]
-pub(crate) struct ModifiedLdlt {
-    /// for every stored entry of `A`'s lower triangle, its place in the factor's values
-    /// (`usize::MAX`: an upper entry, ignored)
-    scatter: Vec<usize>,
-    /// the supernode of every (permuted) column
-    supernode_of: Vec<usize>,
-    /// `L_R D`, then `L_R D L_Rᵀ` of the supernode being pushed
-    scaled: Vec<f64>,
-    update: Vec<f64>,
-    /// a target supernode's local row of each row of `R`
-    local: Vec<usize>,
-    /// `L D` of a panel's eliminated block, for the update of the rest of the panel
-    block: Vec<f64>,
-}
-
-impl ModifiedLdlt {
-    /// Factorises the lower triangle `(col_ptr, row_idx, values)` of `A` into `factor`
-    /// (faer's supernodal `L D Lᵀ` layout of `symbolic`) under `rule`. Returns how many
-    /// pivots were changed. Panics if `symbolic` is not supernodal.
-    pub(crate) fn factorize(
-        &mut self,
-        symbolic: &SymbolicCholesky<usize>,
-        factor: &mut [f64],
-        (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
-        rule: PivotRule,
-        par: Par,
-    ) -> Result<usize, NonFinite> {
-        let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
-            panic!("the modified factorisation needs a supernodal analysis");
-        };
-        if self.scatter.len() != values.len() {
-            self.build_scatter(symbolic, col_ptr, row_idx);
-        }
-        factor.fill(0.0);
-        for (&at, &v) in self.scatter.iter().zip(values) {
-            if at != usize::MAX {
-                factor[at] += v;
-            }
-        }
-        let begin = sn.supernode_begin();
-        let end = sn.supernode_end();
-        let val_ptr = sn.col_ptr_for_val();
-        let mut changed = 0;
-        for s in 0..sn.n_supernodes() {
-            let w = end[s] - begin[s];
-            let pattern = sn.supernode(s).pattern();
-            let m = pattern.len();
-            let nrows = w + m;
-            let (_, tail) = factor.split_at_mut(val_ptr[s]);
-            let (panel, later) = tail.split_at_mut(nrows * w);
-            changed += factor_panel(panel, nrows, w, rule, &mut self.block, par)?;
-            if m == 0 {
-                continue;
-            }
-            // U = L_R D L_Rᵀ (lower triangle), R the panel's rows below its top block.
-            let panel = MatRef::from_column_major_slice(panel, nrows, w);
-            let l_r = panel.subrows(w, m);
-            self.scaled.resize(m * w, 0.0);
-            let mut scaled = MatMut::from_column_major_slice_mut(&mut self.scaled, m, w);
-            for j in 0..w {
-                let d = panel[(j, j)];
-                for p in 0..m {
-                    scaled[(p, j)] = l_r[(p, j)] * d;
-                }
-            }
-            self.update.resize(m * m, 0.0);
-            triangular::matmul(
-                MatMut::from_column_major_slice_mut(&mut self.update, m, m),
-                BlockStructure::TriangularLower,
-                Accum::Replace,
-                l_r,
-                BlockStructure::Rectangular,
-                scaled.rb().transpose(),
-                BlockStructure::Rectangular,
-                1.0,
-                par,
-            );
-            // Subtract U from the ancestors owning R's columns, one target supernode at a time.
-            self.local.resize(m, 0);
-            let mut q = 0;
-            while q < m {
-                let t = self.supernode_of[pattern[q]];
-                let (bt, et) = (begin[t], end[t]);
-                let t_pattern = sn.supernode(t).pattern();
-                let t_rows = (et - bt) + t_pattern.len();
-                let mut q_end = q;
-                while q_end < m && pattern[q_end] < et {
-                    q_end += 1;
-                }
-                let mut at = 0;
-                for (local, &g) in self.local[q..].iter_mut().zip(&pattern[q..]) {
-                    *local = if g < et {
-                        g - bt
-                    } else {
-                        while t_pattern[at] < g {
-                            at += 1;
-                        }
-                        debug_assert_eq!(t_pattern[at], g, "R ⊄ rows of its ancestor");
-                        (et - bt) + at
-                    };
-                }
-                let base = val_ptr[t] - val_ptr[s] - nrows * w;
-                for (qq, &g) in pattern.iter().enumerate().take(q_end).skip(q) {
-                    let column = base + (g - bt) * t_rows;
-                    let u = &self.update[qq * m..(qq + 1) * m];
-                    for (&local, &v) in self.local[qq..].iter().zip(&u[qq..]) {
-                        later[column + local] -= v;
-                    }
-                }
-                q = q_end;
-            }
-        }
-        Ok(changed)
-    }
-
-    /// The factor position of every stored entry of the pattern (after faer's permutation).
-    fn build_scatter(
-        &mut self,
-        symbolic: &SymbolicCholesky<usize>,
-        col_ptr: &[usize],
-        row_idx: &[usize],
-    ) {
-        let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
-            unreachable!("checked by factorize");
-        };
-        let n = symbolic.nrows();
-        let identity: Vec<usize>;
-        let inverse: &[usize] = match symbolic.perm() {
-            Some(p) => p.arrays().1,
-            None => {
-                identity = (0..n).collect();
-                &identity
-            }
-        };
-        let begin = sn.supernode_begin();
-        let end = sn.supernode_end();
-        self.supernode_of.resize(n, 0);
-        for s in 0..sn.n_supernodes() {
-            self.supernode_of[begin[s]..end[s]].fill(s);
-        }
-        self.scatter.clear();
-        for col in 0..n {
-            for &row in &row_idx[col_ptr[col]..col_ptr[col + 1]] {
-                if row < col {
-                    self.scatter.push(usize::MAX);
-                    continue;
-                }
-                let (i, j) = (inverse[row], inverse[col]);
-                let (lo, hi) = (i.max(j), i.min(j));
-                let t = self.supernode_of[hi];
-                let w = end[t] - begin[t];
-                let pattern = sn.supernode(t).pattern();
-                let local_row = if lo < end[t] {
-                    lo - begin[t]
-                } else {
-                    w + pattern
-                        .binary_search(&lo)
-                        .expect("an entry of A outside its analysed pattern")
-                };
-                let at = sn.col_ptr_for_val()[t] + (hi - begin[t]) * (w + pattern.len());
-                self.scatter.push(at + local_row);
-            }
-        }
-    }
-}
-
 /// Eliminates the `nrows × w` column-major panel of one supernode in place under `rule`
 /// (its top `w × w` block becomes `D` and unit `L`, the rows below `L`), returning how many
 /// pivots were changed. `block` is scratch.
-fn factor_panel(
+pub(crate) fn modified_panel(
     panel: &mut [f64],
     nrows: usize,
     w: usize,
     rule: PivotRule,
     block: &mut Vec<f64>,
     par: Par,
-) -> Result<usize, NonFinite> {
+) -> Result<usize, Breakdown> {
     let mut changed = 0;
     let mut j0 = 0;
     while j0 < w {
@@ -271,7 +97,7 @@ fn factor_panel(
             let c = col[j];
             let theta = col[j + 1..].iter().fold(0.0f64, |t, v| t.max(v.abs()));
             if !c.is_finite() || !theta.is_finite() {
-                return Err(NonFinite);
+                return Err(Breakdown::NonFinite);
             }
             let d = (if c > rule.floor { c } else { rule.pivot })
                 .max(theta * theta / rule.beta_squared);
@@ -317,22 +143,24 @@ fn factor_panel(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+    use crate::solver::supernodal::{Elimination, Supernodal};
     use approx::assert_relative_eq;
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::sparse::linalg::cholesky::{
-        factorize_symbolic_cholesky, CholeskySymbolicParams, LdltRef, SymmetricOrdering,
+        factorize_symbolic_cholesky, CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky,
+        SymbolicCholeskyRaw, SymmetricOrdering,
     };
     use faer::sparse::linalg::SupernodalThreshold;
     use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
     use faer::{Conj, Side};
 
     /// A lower triangle by columns.
-    struct Lower {
-        col_ptr: Vec<usize>,
-        row_idx: Vec<usize>,
-        values: Vec<f64>,
+    pub(crate) struct Lower {
+        pub(crate) col_ptr: Vec<usize>,
+        pub(crate) row_idx: Vec<usize>,
+        pub(crate) values: Vec<f64>,
     }
 
     impl Lower {
@@ -341,7 +169,7 @@ mod tests {
         }
 
         /// `A x` of the symmetric matrix.
-        fn times(&self, x: &[f64]) -> Vec<f64> {
+        pub(crate) fn times(&self, x: &[f64]) -> Vec<f64> {
             let mut y = vec![0.0; x.len()];
             for c in 0..self.n() {
                 for k in self.col_ptr[c]..self.col_ptr[c + 1] {
@@ -360,7 +188,7 @@ mod tests {
     /// `B = [[2, 1, 0], [1, 2, 1], [0, 1, 2]]` at each node (three DOFs per node, like the
     /// cloth's), its diagonal perturbed so no two pivots tie. `σ = 0`: positive definite;
     /// `σ` beyond the smallest eigenvalue: indefinite.
-    fn grid(side: usize, sigma: f64) -> Lower {
+    pub(crate) fn grid(side: usize, sigma: f64) -> Lower {
         let b = [[2.0, 1.0, 0.0], [1.0, 2.0, 1.0], [0.0, 1.0, 2.0]];
         let node = |x: usize, y: usize| x + side * y;
         let n = 3 * side * side;
@@ -418,7 +246,7 @@ mod tests {
         }
     }
 
-    fn analyse(a: &Lower) -> SymbolicCholesky<usize> {
+    pub(crate) fn analyse(a: &Lower) -> SymbolicCholesky<usize> {
         let n = a.n();
         let pattern = SymbolicSparseColMatRef::new_checked(n, n, &a.col_ptr, None, &a.row_idx);
         factorize_symbolic_cholesky(
@@ -431,6 +259,28 @@ mod tests {
             },
         )
         .unwrap()
+    }
+
+    /// faer's own supernodal `L Lᵀ` of `a`, the reference.
+    pub(crate) fn faer_llt(symbolic: &SymbolicCholesky<usize>, a: &Lower) -> Option<Vec<f64>> {
+        let n = a.col_ptr.len() - 1;
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &a.col_ptr, None, &a.row_idx);
+        let mut factor = vec![0.0; symbolic.len_val()];
+        let mut buffer = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        let ok = symbolic
+            .factorize_numeric_llt(
+                &mut factor,
+                SparseColMatRef::new(pattern, &a.values),
+                Side::Lower,
+                Default::default(),
+                Par::Seq,
+                MemStack::new(&mut buffer),
+                Default::default(),
+            )
+            .is_ok();
+        ok.then_some(factor)
     }
 
     fn solve(symbolic: &SymbolicCholesky<usize>, factor: &[f64], b: &[f64]) -> Vec<f64> {
@@ -455,13 +305,13 @@ mod tests {
     fn modified_factor(a: &Lower, rule: PivotRule) -> (SymbolicCholesky<usize>, Vec<f64>, usize) {
         let symbolic = analyse(a);
         let mut factor = vec![0.0; symbolic.len_val()];
-        let changed = ModifiedLdlt::default()
+        let changed = Supernodal::default()
             .factorize(
                 &symbolic,
                 &mut factor,
                 (&a.col_ptr, &a.row_idx, &a.values),
-                rule,
-                Par::Seq,
+                Elimination::Modified(rule),
+                1,
             )
             .unwrap();
         (symbolic, factor, changed)
@@ -490,28 +340,13 @@ mod tests {
         assert_eq!(changed, 0);
         let b = rhs(a.n(), 0.0);
         let x = solve(&symbolic, &factor, &b);
-        let mut llt = vec![0.0; symbolic.len_val()];
-        let n = a.n();
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &a.col_ptr, None, &a.row_idx);
-        let mut buffer = MemBuffer::new(
-            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-        );
-        let reference = symbolic
-            .factorize_numeric_llt(
-                &mut llt,
-                SparseColMatRef::new(pattern, &a.values),
-                Side::Lower,
-                Default::default(),
-                Par::Seq,
-                MemStack::new(&mut buffer),
-                Default::default(),
-            )
-            .unwrap();
+        let llt = faer_llt(&symbolic, &a).expect("the grid is positive definite");
+        let reference = LltRef::new(&symbolic, &llt);
         let mut y = b.clone();
         let mut buffer = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         reference.solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(&mut y, n, 1),
+            MatMut::from_column_major_slice_mut(&mut y, a.n(), 1),
             Par::Seq,
             MemStack::new(&mut buffer),
         );

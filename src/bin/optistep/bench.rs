@@ -183,22 +183,54 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
             SparseCholesky::analyse_ordered(n, col_ptr, row_idx, Parallelism::Sequential, order)
                 .map_err(|e| anyhow::anyhow!(e))?;
         let analyse = t.elapsed().as_secs_f64() * 1e3;
+        // faer's own LLᵀ, the reference; then ours (the solver's) on one and two threads.
         let (median, min) = median_min_ms(args.time, || {
-            if !chol.factorize(col_ptr, row_idx, values) {
+            if !chol.factorize_reference(col_ptr, row_idx, values) {
                 bail!("the exported Hessian is not positive definite");
             }
             Ok(())
         })?;
-        let mut rhs = vec![1.0; n];
-        let t = Instant::now();
-        chol.solve_in_place(&mut rhs);
-        let solve = t.elapsed().as_secs_f64() * 1e3;
+        let mut reference = vec![1.0; n];
+        chol.solve_in_place(&mut reference);
         say!(
-            "faer (supernodal, {}, sequential): analyse {analyse:.2} ms, factor {median:.2}/{min:.2} ms (median/min of {}), solve {solve:.2} ms, nnz(L) {}",
+            "faer's L Lᵀ (supernodal, {}, sequential): analyse {analyse:.2} ms, factor {median:.2}/{min:.2} ms (median/min of {}), nnz(L) {}",
             ordering.name(),
             args.time,
             chol.factor_nnz()
         );
+        let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for threads in [1, 2] {
+            let mut own = SparseCholesky::analyse_ordered(
+                n,
+                col_ptr,
+                row_idx,
+                Parallelism::Threads(threads),
+                order,
+            )
+            .map_err(|e| anyhow::anyhow!(e))?;
+            let (median, min) = median_min_ms(args.time, || {
+                if !own.factorize(col_ptr, row_idx, values) {
+                    bail!("the exported Hessian is not positive definite");
+                }
+                Ok(())
+            })?;
+            let mut x = vec![1.0; n];
+            let (solve_median, solve_min) = median_min_ms(args.time, || {
+                x.fill(1.0);
+                own.solve_in_place(&mut x);
+                Ok(())
+            })?;
+            let differs = x
+                .iter()
+                .zip(&reference)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+                / scale;
+            say!(
+                "optistep's L Lᵀ ({threads} thread{}): factor {median:.2}/{min:.2} ms, solve {solve_median:.2}/{solve_min:.2} ms (median/min of {}); the solution differs from faer's by {differs:.1e} (relative, ∞-norm)",
+                if threads == 1 { "" } else { "s" },
+                args.time
+            );
+        }
         // The modified L D Lᵀ (`modification = "modified-cholesky"`) on the same matrix,
         // Jacobi-scaled (the solver scales by the inertia; the cost is the same); the Hessian
         // is positive definite, so no pivot moves.
@@ -216,7 +248,7 @@ pub fn export_hessian(args: ExportArgs) -> Result<()> {
             Ok(())
         })?;
         say!(
-            "modified L D Lᵀ (Gill–Murray–Wright bound, same analysis): factor {median:.2}/{min:.2} ms (median/min of {})",
+            "optistep's modified L D Lᵀ (Gill–Murray–Wright bound, 1 thread): factor {median:.2}/{min:.2} ms (median/min of {})",
             args.time
         );
     }
