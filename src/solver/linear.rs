@@ -28,9 +28,10 @@ use super::supernodal::{Elimination, Supernodal};
 /// differs). faer's own kernels (the f32 preconditioner) stay sequential: its rayon
 /// parallelism was slower than one thread on every size measured (README, *Speed*).
 ///
-/// The default is every core (`Threads(0)`): on the benchmark cloth at N = 81 two threads
-/// took the step from 460 to 375 ms in one pair of runs (README, *Speed*), and factors of
-/// fewer than 3e5 entries stay on one thread.
+/// The default is every core (`Threads(0)`): on the benchmark cloth at N = 81 the step took
+/// 472–515 ms on two threads against 592–638 on one and 639–663 with faer's factorisation,
+/// in two alternated rounds (README, *Speed*); factors of fewer than 3e5 entries stay on one
+/// thread.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Parallelism {
     /// One thread.
