@@ -81,8 +81,6 @@ pub struct SparseCholesky {
     /// the right-hand side of a single-precision solve
     rhs_single: Vec<f32>,
     buffer: MemBuffer,
-    /// faer's parallelism (sequential: see [`Parallelism`])
-    par: Par,
     /// threads of our own supernodal factorisations and solves
     threads: usize,
     factored: Option<Precision>,
@@ -185,6 +183,7 @@ impl SparseCholesky {
             },
         )
         .map_err(|e| format!("symbolic analysis failed: {e:?}"))?;
+        // faer's kernels run sequentially (see [`Parallelism`]).
         let par = Par::Seq;
         let req = StackReq::any_of(&[
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
@@ -199,7 +198,6 @@ impl SparseCholesky {
             rhs_single: Vec::new(),
             buffer: MemBuffer::new(req),
             symbolic,
-            par,
             threads: parallelism.threads(),
             factored: None,
             scaling: Vec::new(),
@@ -265,7 +263,7 @@ impl SparseCholesky {
             &self.symbolic,
             &mut self.factor,
             (col_ptr, row_idx, values),
-            self.par,
+            Par::Seq,
             &mut self.buffer,
         );
         self.factored = ok.then_some(Precision::Double);
@@ -359,7 +357,7 @@ impl SparseCholesky {
             &self.symbolic,
             &mut self.factor_single,
             (col_ptr, row_idx, &self.values_single),
-            self.par,
+            Par::Seq,
             &mut self.buffer,
         );
         self.factored = ok.then_some(Precision::Single);
@@ -376,7 +374,7 @@ impl SparseCholesky {
                         &self.symbolic,
                         &self.factor,
                         rhs,
-                        self.par,
+                        Par::Seq,
                         &mut self.buffer,
                     );
                 } else if self.scaling.is_empty() {
@@ -391,7 +389,7 @@ impl SparseCholesky {
                         .solve_in_place_with_conj(
                             Conj::No,
                             MatMut::from_column_major_slice_mut(rhs, n, 1),
-                            self.par,
+                            Par::Seq,
                             MemStack::new(&mut self.buffer),
                         );
                     for (r, d) in rhs.iter_mut().zip(&self.scaling) {
@@ -406,7 +404,7 @@ impl SparseCholesky {
                     &self.symbolic,
                     &self.factor_single,
                     &mut self.rhs_single,
-                    self.par,
+                    Par::Seq,
                     &mut self.buffer,
                 );
                 for (r, &s) in rhs.iter_mut().zip(&self.rhs_single) {
