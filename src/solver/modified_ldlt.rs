@@ -29,7 +29,7 @@
 //! (so `θ_j` is known before `d_j` is chosen), then the rest of the panel is updated by one
 //! product.
 
-use super::supernodal::{Breakdown, BLOCK};
+use super::supernodal::{subtract_columns, Breakdown, BLOCK};
 use faer::linalg::matmul::matmul;
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, MatMut, Par};
@@ -70,6 +70,7 @@ pub(crate) fn gmw_bound(col_ptr: &[usize], row_idx: &[usize], values: &[f64]) ->
 /// Eliminates the `nrows × w` column-major panel of one supernode in place under `rule`
 /// (its top `w × w` block becomes `D` and unit `L`, the rows below `L`), returning how many
 /// pivots were changed. `block` is scratch.
+#[inline(always)]
 pub(crate) fn modified_panel(
     panel: &mut [f64],
     nrows: usize,
@@ -85,15 +86,11 @@ pub(crate) fn modified_panel(
         for j in j0..j1 {
             let (left, right) = panel.split_at_mut(j * nrows);
             let col = &mut right[..nrows];
-            for k in j0..j {
-                let prior = &left[k * nrows..(k + 1) * nrows];
-                let a = prior[j] * prior[k];
-                if a != 0.0 {
-                    for (c, &l) in col[j..].iter_mut().zip(&prior[j..]) {
-                        *c -= l * a;
-                    }
-                }
+            let mut a = [0.0; BLOCK];
+            for (a, k) in a.iter_mut().zip(j0..j) {
+                *a = left[k * nrows + j] * left[k * nrows + k];
             }
+            subtract_columns(&mut col[j..], left, nrows, j, j0, &a[..j - j0]);
             let c = col[j];
             let theta = col[j + 1..].iter().fold(0.0f64, |t, v| t.max(v.abs()));
             if !c.is_finite() || !theta.is_finite() {

@@ -28,6 +28,17 @@
 //! N = 81, 2.06M entries, median of 10): faer's `L Lᵀ` 26.7 ms, this one 21.4 ms on one
 //! thread and 13.8 on two (15–21 in other runs: the machine's second core is shared), its
 //! solve 3.1 and 1.5 ms against faer's 3.4; the split's top takes ~1.5 ms of it.
+//!
+//! **The kernels** (since 2026-12-23): within a panel and in the forward solve four columns
+//! are subtracted in one pass ([`subtract_columns`]), the Schur update goes to its ancestor
+//! by contiguous runs of rows, the backward solve's products with the rows below a panel run
+//! four columns at a time in sixteen independent sums, each half of a split loads its own
+//! panels from `A` (instead of one thread zeroing the whole factor first), and the loops are
+//! compiled for AVX2 where the CPU has it (no FMA: the same arithmetic as the portable
+//! build). Measured in one process, old and new kernels alternated call by call
+//! (`export-hessian` at N = 81, medians of 20): the factorisation 0.75–0.96× the time on
+//! two threads and 0.95–0.98× on one, the solve 0.90–1.0×; `optistep bench` at N = 81 in
+//! four alternated rounds 0.89–0.92× the time per iteration.
 
 use super::modified_ldlt::{modified_panel, PivotRule};
 use faer::linalg::matmul::matmul;
@@ -41,6 +52,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Columns eliminated one by one before the rest of a panel is updated by a product.
 pub(crate) const BLOCK: usize = 32;
+
 /// The factor size (stored entries) from which the two halves of a split run on two
 /// threads: below it a thread costs more than it saves (measured 2026-12-23 with `optistep
 /// export-hessian --time`: the benchmark cloth's factor at N = 32, 2.2e5 entries, took 1.6 ms
@@ -74,6 +86,8 @@ struct Workspace {
     update: Vec<f64>,
     /// a target supernode's local row of each row of `R`
     local: Vec<usize>,
+    /// where the contiguous runs of `local` start (and, last, where they end)
+    runs: Vec<usize>,
     /// `L D` of a panel's eliminated block (the modified elimination)
     block: Vec<f64>,
 }
@@ -126,6 +140,8 @@ pub(crate) struct Supernodal {
     split: Option<Split>,
     /// the second half's updates of top panels
     top_scratch: Vec<f64>,
+    /// `scatter` by the part of the split that loads it (`split_scatter`)
+    part_scatter: [Vec<(usize, usize)>; 2],
     work: [Workspace; 2],
     /// the permuted right-hand side of a solve, and the second half's updates of its top rows
     permuted: Vec<f64>,
@@ -141,6 +157,7 @@ impl Default for Supernodal {
             supernode_of: Vec::new(),
             split: None,
             top_scratch: Vec::new(),
+            part_scatter: Default::default(),
             work: Default::default(),
             permuted: Vec::new(),
             second: Vec::new(),
@@ -171,17 +188,18 @@ impl Supernodal {
         if self.scatter.len() != values.len() {
             self.build_scatter(symbolic, col_ptr, row_idx);
             self.split = Split::choose(sn, &self.supernode_of);
-        }
-        factor.fill(0.0);
-        for (&at, &v) in self.scatter.iter().zip(values) {
-            if at != usize::MAX {
-                factor[at] += v;
-            }
+            self.split_scatter(sn);
         }
         let failed = AtomicBool::new(false);
         let supernode_of = &self.supernode_of;
         let [w0, w1] = &mut self.work;
         let Some(split) = &self.split else {
+            factor.fill(0.0);
+            for (&at, &v) in self.scatter.iter().zip(values) {
+                if at != usize::MAX {
+                    factor[at] += v;
+                }
+            }
             let all: Vec<usize> = (0..sn.n_supernodes()).collect();
             let base = Shared(factor.as_mut_ptr());
             // SAFETY: one thread, the whole factor.
@@ -198,15 +216,17 @@ impl Supernodal {
                 )
             };
         };
-        self.top_scratch.clear();
-        self.top_scratch.resize(split.top_len, 0.0);
+        assert_eq!(factor.len(), sn.col_ptr_for_val()[sn.n_supernodes()]);
+        let top_scratch = &mut self.top_scratch;
+        let [own_first, own_second] = &self.part_scatter;
         let base = Shared(factor.as_mut_ptr());
-        let scratch = Shared(self.top_scratch.as_mut_ptr());
         let (first, second) = both(
             threads >= 2 && factor.len() >= self.parallel_min_entries,
             // SAFETY (both halves): see `Shared` — each half's own panels; the first half
-            // writes the top panels, the second their scratch copy.
+            // writes the top panels, the second their scratch copy. Each half first sets its
+            // panels to its entries of `A` (the first half the top's too).
             || unsafe {
+                load_panels(sn, base, [&split.top, &split.halves[0]], own_first, values);
                 eliminate_all(
                     sn,
                     &split.halves[0],
@@ -219,6 +239,10 @@ impl Supernodal {
                 )
             },
             || unsafe {
+                load_panels(sn, base, [&[], &split.halves[1]], own_second, values);
+                top_scratch.clear();
+                top_scratch.resize(split.top_len, 0.0);
+                let scratch = Shared(top_scratch.as_mut_ptr());
                 eliminate_all(
                     sn,
                     &split.halves[1],
@@ -345,6 +369,28 @@ impl Supernodal {
         }
         for (&i, &v) in fwd.iter().zip(&self.permuted) {
             rhs[i] = v;
+        }
+    }
+
+    /// The entries of `A` in each part of the split, as `(index in values, factor position)`
+    /// in the order of `values`: the first half's and the top's, and the second half's.
+    fn split_scatter(&mut self, sn: &SymbolicSupernodalCholesky<usize>) {
+        for part in &mut self.part_scatter {
+            part.clear();
+        }
+        let Some(split) = &self.split else {
+            return;
+        };
+        let val_ptr = sn.col_ptr_for_val();
+        let mut second = vec![false; sn.n_supernodes()];
+        for &s in &split.halves[1] {
+            second[s] = true;
+        }
+        for (k, &at) in self.scatter.iter().enumerate() {
+            if at != usize::MAX {
+                let s = val_ptr.partition_point(|&p| p <= at) - 1;
+                self.part_scatter[usize::from(second[s])].push((k, at));
+            }
         }
     }
 
@@ -516,6 +562,40 @@ impl Split {
     }
 }
 
+/// Sets the panels of the supernodes of `lists` to zero and adds in `entries` of `values`
+/// (`(index in values, factor position)`, every position in those panels).
+///
+/// # Safety
+///
+/// `base` points at the whole factor, and no other thread touches these panels meanwhile.
+unsafe fn load_panels(
+    sn: &SymbolicSupernodalCholesky<usize>,
+    base: Shared,
+    lists: [&[usize]; 2],
+    entries: &[(usize, usize)],
+    values: &[f64],
+) {
+    let val_ptr = sn.col_ptr_for_val();
+    for list in lists {
+        // consecutive supernodes' panels are one range of the factor
+        let mut i = 0;
+        while i < list.len() {
+            let mut j = i + 1;
+            while j < list.len() && list[j] == list[j - 1] + 1 {
+                j += 1;
+            }
+            let (from, to) = (val_ptr[list[i]], val_ptr[list[j - 1] + 1]);
+            // SAFETY: these panels lie in the factor and are this thread's.
+            unsafe { std::slice::from_raw_parts_mut(base.get().add(from), to - from) }.fill(0.0);
+            i = j;
+        }
+    }
+    for &(k, at) in entries {
+        // SAFETY: `at` lies in one of these panels.
+        unsafe { *base.get().add(at) += values[k] };
+    }
+}
+
 /// Runs `first` and `second`, at once on two threads when `parallel` (`second` on a scoped
 /// thread), else one after the other.
 fn both<A: Send, B: Send>(
@@ -546,6 +626,88 @@ fn both<A: Send, B: Send>(
 /// [`Sink::Scratch`] covers every ancestor the other thread also writes.
 #[allow(clippy::too_many_arguments)]
 unsafe fn eliminate_all(
+    sn: &SymbolicSupernodalCholesky<usize>,
+    list: &[usize],
+    base: Shared,
+    sink: Sink<'_>,
+    work: &mut Workspace,
+    supernode_of: &[usize],
+    elimination: Elimination,
+    failed: &AtomicBool,
+) -> Result<usize, Breakdown> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2; the caller's contract is passed on.
+        return unsafe {
+            eliminate_all_avx2(
+                sn,
+                list,
+                base,
+                sink,
+                work,
+                supernode_of,
+                elimination,
+                failed,
+            )
+        };
+    }
+    // SAFETY: the caller's contract.
+    unsafe {
+        eliminate_in(
+            sn,
+            list,
+            base,
+            sink,
+            work,
+            supernode_of,
+            elimination,
+            failed,
+        )
+    }
+}
+
+/// [`eliminate_all`] compiled for AVX2 (256-bit loads and arithmetic; no FMA, so the
+/// factor is the same as the portable build's).
+///
+/// # Safety
+///
+/// The CPU has AVX2, and [`eliminate_all`]'s contract.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn eliminate_all_avx2(
+    sn: &SymbolicSupernodalCholesky<usize>,
+    list: &[usize],
+    base: Shared,
+    sink: Sink<'_>,
+    work: &mut Workspace,
+    supernode_of: &[usize],
+    elimination: Elimination,
+    failed: &AtomicBool,
+) -> Result<usize, Breakdown> {
+    // SAFETY: the caller's contract.
+    unsafe {
+        eliminate_in(
+            sn,
+            list,
+            base,
+            sink,
+            work,
+            supernode_of,
+            elimination,
+            failed,
+        )
+    }
+}
+
+/// The body of [`eliminate_all`], inlined into each of its instruction-set variants.
+///
+/// # Safety
+///
+/// [`eliminate_all`]'s contract.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn eliminate_in(
     sn: &SymbolicSupernodalCholesky<usize>,
     list: &[usize],
     base: Shared,
@@ -650,6 +812,14 @@ unsafe fn eliminate_all(
                     (et - bt) + at
                 };
             }
+            // contiguous runs of `local` (3 DOFs a node at least), each one slice of `t`
+            work.runs.clear();
+            for i in q..m {
+                if i == q || work.local[i] != work.local[i - 1] + 1 {
+                    work.runs.push(i);
+                }
+            }
+            work.runs.push(m);
             let target = match sink {
                 Sink::Scratch(scratch, offset) if offset[t] != usize::MAX => {
                     // SAFETY: within the scratch, whose layout repeats the top panels'.
@@ -658,18 +828,148 @@ unsafe fn eliminate_all(
                 // SAFETY: within the factor; `t` is written by this thread alone.
                 _ => unsafe { base.get().add(val_ptr[t]) },
             };
+            let mut r = 0;
             for (qq, &g) in pattern.iter().enumerate().take(q_end).skip(q) {
+                while work.runs[r + 1] <= qq {
+                    r += 1;
+                }
                 let column = (g - bt) * t_rows;
                 let u = &work.update[qq * m..(qq + 1) * m];
-                for (&local, &v) in work.local[qq..].iter().zip(&u[qq..]) {
-                    // SAFETY: `column + local` lies inside `t`'s panel of `t_rows × w_t`.
-                    unsafe { *target.add(column + local) -= v };
+                let mut start = qq;
+                for &end in &work.runs[r + 1..] {
+                    // SAFETY: rows `local[start..end]` of column `g` lie inside `t`'s panel
+                    // of `t_rows × w_t`, which no other reference holds.
+                    let into = unsafe {
+                        std::slice::from_raw_parts_mut(
+                            target.add(column + work.local[start]),
+                            end - start,
+                        )
+                    };
+                    for (x, &v) in into.iter_mut().zip(&u[start..end]) {
+                        *x -= v;
+                    }
+                    start = end;
                 }
             }
             q = q_end;
         }
     }
     Ok(changed)
+}
+
+/// The forward step of supernode `s` ([`forward_in`], compiled for AVX2 where the CPU has
+/// it: the same arithmetic either way).
+///
+/// # Safety
+///
+/// [`forward_in`]'s contract.
+unsafe fn forward(
+    sn: &SymbolicSupernodalCholesky<usize>,
+    s: usize,
+    factor: &[f64],
+    y: Shared,
+    second: Option<(Shared, &[usize], &[usize])>,
+    tmp: &mut Vec<f64>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        /// # Safety
+        ///
+        /// The CPU has AVX2, and [`forward_in`]'s contract.
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(
+            sn: &SymbolicSupernodalCholesky<usize>,
+            s: usize,
+            factor: &[f64],
+            y: Shared,
+            second: Option<(Shared, &[usize], &[usize])>,
+            tmp: &mut Vec<f64>,
+        ) {
+            // SAFETY: the caller's contract.
+            unsafe { forward_in(sn, s, factor, y, second, tmp) }
+        }
+        // SAFETY: the CPU has AVX2; the caller's contract.
+        return unsafe { avx2(sn, s, factor, y, second, tmp) };
+    }
+    // SAFETY: the caller's contract.
+    unsafe { forward_in(sn, s, factor, y, second, tmp) }
+}
+
+/// The backward step of supernode `s` ([`backward_in`], compiled for AVX2 where the CPU has
+/// it: the same arithmetic either way).
+///
+/// # Safety
+///
+/// [`backward_in`]'s contract.
+unsafe fn backward(
+    sn: &SymbolicSupernodalCholesky<usize>,
+    s: usize,
+    factor: &[f64],
+    y: Shared,
+    tmp: &mut Vec<f64>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        /// # Safety
+        ///
+        /// The CPU has AVX2, and [`backward_in`]'s contract.
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(
+            sn: &SymbolicSupernodalCholesky<usize>,
+            s: usize,
+            factor: &[f64],
+            y: Shared,
+            tmp: &mut Vec<f64>,
+        ) {
+            // SAFETY: the caller's contract.
+            unsafe { backward_in(sn, s, factor, y, tmp) }
+        }
+        // SAFETY: the CPU has AVX2; the caller's contract.
+        return unsafe { avx2(sn, s, factor, y, tmp) };
+    }
+    // SAFETY: the caller's contract.
+    unsafe { backward_in(sn, s, factor, y, tmp) }
+}
+
+/// `top_j −= L_R[:, j]ᵀ z` for every column `j` of a panel (`nrows` rows, `top.len()`
+/// columns, `L_R` its rows below the top block): four columns at a time, each in four
+/// interleaved sums, so that sixteen independent sums hide the additions' latency.
+#[inline(always)]
+fn subtract_transposed(top: &mut [f64], panel: &[f64], nrows: usize, z: &[f64]) {
+    let w = top.len();
+    let below = |j: usize| &panel[j * nrows + w..(j + 1) * nrows];
+    let dot4 = |x: &[f64], acc: &mut [f64; 4], zz: &[f64; 4]| {
+        for k in 0..4 {
+            acc[k] += x[k] * zz[k];
+        }
+    };
+    let n4 = z.len() / 4 * 4;
+    let sum = |a: [f64; 4]| (a[0] + a[1]) + (a[2] + a[3]);
+    let mut j = 0;
+    while j + 4 <= w {
+        let (c0, c1, c2, c3) = (below(j), below(j + 1), below(j + 2), below(j + 3));
+        let mut acc = [[0.0; 4]; 4];
+        let mut i = 0;
+        while i < n4 {
+            let zz: &[f64; 4] = z[i..i + 4].try_into().expect("four entries");
+            dot4(&c0[i..i + 4], &mut acc[0], zz);
+            dot4(&c1[i..i + 4], &mut acc[1], zz);
+            dot4(&c2[i..i + 4], &mut acc[2], zz);
+            dot4(&c3[i..i + 4], &mut acc[3], zz);
+            i += 4;
+        }
+        for (c, (t, a)) in [c0, c1, c2, c3]
+            .iter()
+            .zip(top[j..j + 4].iter_mut().zip(acc))
+        {
+            let tail: f64 = c[n4..].iter().zip(&z[n4..]).map(|(x, y)| x * y).sum();
+            *t -= sum(a) + tail;
+        }
+        j += 4;
+    }
+    for (j, t) in top.iter_mut().enumerate().skip(j) {
+        *t -= dot(below(j), z);
+    }
 }
 
 /// The forward step of supernode `s`: `y_s ← L_ss⁻¹ y_s`, then `y_R −= L_R y_s` — into
@@ -679,7 +979,8 @@ unsafe fn eliminate_all(
 ///
 /// `y` points at the permuted right-hand side; no other thread touches `y_s` or the rows
 /// this call writes.
-unsafe fn forward(
+#[inline(always)]
+unsafe fn forward_in(
     sn: &SymbolicSupernodalCholesky<usize>,
     s: usize,
     factor: &[f64],
@@ -694,15 +995,22 @@ unsafe fn forward(
     let ys = unsafe { std::slice::from_raw_parts_mut(y.get().add(b), w) };
     tmp.extend_from_slice(ys);
     tmp.resize(nrows, 0.0);
-    for j in 0..w {
-        let col = &panel[j * nrows..(j + 1) * nrows];
-        let v = tmp[j] / col[j];
-        tmp[j] = v;
-        if v != 0.0 {
-            for (t, &l) in tmp[j + 1..].iter_mut().zip(&col[j + 1..]) {
-                *t -= l * v;
+    // four columns at a time: their triangle, then the rows below in one pass
+    let mut j0 = 0;
+    while j0 < w {
+        let j1 = (j0 + 4).min(w);
+        let mut v = [0.0; 4];
+        for j in j0..j1 {
+            let col = &panel[j * nrows..(j + 1) * nrows];
+            let vj = tmp[j] / col[j];
+            tmp[j] = vj;
+            v[j - j0] = vj;
+            for (t, &l) in tmp[j + 1..j1].iter_mut().zip(&col[j + 1..j1]) {
+                *t -= l * vj;
             }
         }
+        subtract_columns(&mut tmp[j1..], panel, nrows, j1, j0, &v[..j1 - j0]);
+        j0 = j1;
     }
     ys.copy_from_slice(&tmp[..w]);
     for (&r, &u) in pattern.iter().zip(&tmp[w..]) {
@@ -740,7 +1048,8 @@ fn panel_of<'a>(
 ///
 /// `y` points at the permuted vector; the rows `R` (ancestors') are final and not written
 /// while this runs, and no other thread touches `y_s`.
-unsafe fn backward(
+#[inline(always)]
+unsafe fn backward_in(
     sn: &SymbolicSupernodalCholesky<usize>,
     s: usize,
     factor: &[f64],
@@ -755,10 +1064,12 @@ unsafe fn backward(
         tmp.extend_from_slice(std::slice::from_raw_parts(y.get().add(b), w));
         tmp.extend(pattern.iter().map(|&r| *y.get().add(r)));
     }
+    let (top, below) = tmp.split_at_mut(w);
+    subtract_transposed(top, panel, nrows, below);
     for j in (0..w).rev() {
-        let col = &panel[j * nrows..(j + 1) * nrows];
-        let v = (tmp[j] - dot(&col[j + 1..], &tmp[j + 1..])) / col[j];
-        tmp[j] = v;
+        let col = &panel[j * nrows..j * nrows + w];
+        let v = (top[j] - dot(&col[j + 1..], &top[j + 1..])) / col[j];
+        top[j] = v;
     }
     // SAFETY: `y_s` is this call's alone.
     unsafe { std::slice::from_raw_parts_mut(y.get().add(b), w) }.copy_from_slice(&tmp[..w]);
@@ -778,9 +1089,43 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
+/// `c ← c − Σₖ aₖ p_{first+k}[from..]`, the columns `p` of the column-major `left` (`nrows`
+/// rows each) taken in the order of `k`: four at a time in one pass over `c`, in the same
+/// arithmetic as one by one (each entry receives its products in order), with a quarter of
+/// the loads and stores of `c`.
+#[inline(always)]
+pub(crate) fn subtract_columns(
+    c: &mut [f64],
+    left: &[f64],
+    nrows: usize,
+    from: usize,
+    first: usize,
+    a: &[f64],
+) {
+    let len = c.len();
+    let column = |k: usize| &left[(first + k) * nrows + from..][..len];
+    let mut quads = a.chunks_exact(4);
+    let mut k = 0;
+    for q in &mut quads {
+        let (p0, p1, p2, p3) = (column(k), column(k + 1), column(k + 2), column(k + 3));
+        let (a0, a1, a2, a3) = (q[0], q[1], q[2], q[3]);
+        for ((((x, &l0), &l1), &l2), &l3) in c.iter_mut().zip(p0).zip(p1).zip(p2).zip(p3) {
+            *x = *x - l0 * a0 - l1 * a1 - l2 * a2 - l3 * a3;
+        }
+        k += 4;
+    }
+    for &ak in quads.remainder() {
+        for (x, &l) in c.iter_mut().zip(column(k)) {
+            *x -= l * ak;
+        }
+        k += 1;
+    }
+}
+
 /// Eliminates the `nrows × w` column-major panel of one supernode in place as `L Lᵀ` (its top
 /// block becomes lower triangular `L`, the rows below `L`); fails at the first pivot that is
 /// not positive.
+#[inline(always)]
 fn cholesky_panel(panel: &mut [f64], nrows: usize, w: usize, par: Par) -> Result<(), Breakdown> {
     let mut j0 = 0;
     while j0 < w {
@@ -788,15 +1133,11 @@ fn cholesky_panel(panel: &mut [f64], nrows: usize, w: usize, par: Par) -> Result
         for j in j0..j1 {
             let (left, right) = panel.split_at_mut(j * nrows);
             let col = &mut right[..nrows];
-            for k in j0..j {
-                let prior = &left[k * nrows..(k + 1) * nrows];
-                let a = prior[j];
-                if a != 0.0 {
-                    for (c, &l) in col[j..].iter_mut().zip(&prior[j..]) {
-                        *c -= l * a;
-                    }
-                }
+            let mut a = [0.0; BLOCK];
+            for (a, k) in a.iter_mut().zip(j0..j) {
+                *a = left[k * nrows + j];
             }
+            subtract_columns(&mut col[j..], left, nrows, j, j0, &a[..j - j0]);
             let c = col[j];
             if c.is_nan() {
                 return Err(Breakdown::NonFinite);
