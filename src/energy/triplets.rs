@@ -161,6 +161,35 @@ impl<'a> HessianTriplets<'a> {
     /// Adds the 3×3 block `k` at node rows `a`, node columns `b` (lower part kept).
     #[inline]
     pub fn push_block(&mut self, a: usize, b: usize, k: &Matrix3<f64>) {
+        // The solver's path: a block between free nodes goes straight to its slots — nine
+        // entries off the diagonal, the six of the lower triangle on it — in the order
+        // `push` would take them (column-major: `k.as_slice()`'s).
+        if a >= b {
+            if let Sink::Values {
+                slots,
+                values,
+                cursor,
+            } = &mut self.sink
+            {
+                let free = |n: usize| self.full_to_free[3 * n..3 * n + 3].iter();
+                if free(a).chain(free(b)).all(|&f| f != FIXED_DOF) {
+                    const LOWER: [usize; 6] = [0, 1, 2, 4, 5, 8];
+                    let entries: &[usize] = if a > b {
+                        &[0, 1, 2, 3, 4, 5, 6, 7, 8]
+                    } else {
+                        &LOWER
+                    };
+                    if let Some(to) = slots.get(*cursor..*cursor + entries.len()) {
+                        let k = k.as_slice();
+                        for (s, &e) in to.iter().zip(entries) {
+                            values[*s as usize] += k[e];
+                        }
+                        *cursor += entries.len();
+                        return;
+                    }
+                }
+            }
+        }
         for j in 0..3 {
             for i in 0..3 {
                 self.push(3 * a + i, 3 * b + j, k[(i, j)]);
@@ -185,5 +214,49 @@ impl<'a> HessianTriplets<'a> {
             Sink::Values { slots, cursor, .. } => self.overflow || *cursor != slots.len(),
             _ => false,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `push_block`'s direct path writes the entries `push` would, in the same slots: a
+    /// diagonal block (its lower triangle), an off-diagonal one, and one touching a pinned
+    /// DOF (the entry-by-entry path), with an unsymmetric block so that a transposed or
+    /// upper entry shows.
+    #[test]
+    fn a_block_goes_where_its_entries_would() {
+        let fixed = FIXED_DOF;
+        // nodes 0 and 1 free, node 2's second DOF pinned
+        let full_to_free: Vec<u32> = vec![0, 1, 2, 3, 4, 5, 6, fixed, 7];
+        let k = Matrix3::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0);
+        let blocks = [(0, 0), (1, 0), (1, 1), (2, 0), (2, 2)];
+        let (mut rows, mut cols) = (Vec::new(), Vec::new());
+        let mut pattern = HessianTriplets::pattern(&full_to_free, &mut rows, &mut cols);
+        for &(a, b) in &blocks {
+            pattern.push_block(a, b, &k);
+        }
+        let slots: Vec<u32> = (0..rows.len() as u32).collect();
+        let mut by_block = vec![0.0; slots.len()];
+        let mut by_entry = vec![0.0; slots.len()];
+        let mut sink = HessianTriplets::values(&full_to_free, &slots, &mut by_block);
+        for &(a, b) in &blocks {
+            sink.push_block(a, b, &k);
+        }
+        assert!(!sink.mismatched());
+        let mut sink = HessianTriplets::values(&full_to_free, &slots, &mut by_entry);
+        for &(a, b) in &blocks {
+            for j in 0..3 {
+                for i in 0..3 {
+                    sink.push(3 * a + i, 3 * b + j, k[(i, j)]);
+                }
+            }
+        }
+        assert!(!sink.mismatched());
+        assert_eq!(by_block, by_entry);
+        // the diagonal block keeps k's lower triangle, the off-diagonal all nine
+        assert_eq!(&by_block[..6], &[1.0, 4.0, 7.0, 5.0, 8.0, 9.0]);
+        assert_eq!(&by_block[6..15], k.as_slice());
     }
 }
