@@ -562,6 +562,37 @@ impl Split {
     }
 }
 
+/// Defines `unsafe fn $name` calling `$body` (an `#[inline(always)]` function of the same
+/// arguments), compiled for AVX2 where the CPU has it: 256-bit loads and arithmetic, no FMA,
+/// so the results are the portable build's to the bit.
+macro_rules! with_avx2 {
+    (
+        $(#[$meta:meta])*
+        unsafe fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? => $body:ident
+    ) => {
+        $(#[$meta])*
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                /// # Safety
+                ///
+                /// The CPU has AVX2, and the caller's contract.
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
+                    // SAFETY: the caller's contract.
+                    unsafe { $body($($arg),*) }
+                }
+                // SAFETY: the CPU has AVX2; the caller's contract.
+                return unsafe { avx2($($arg),*) };
+            }
+            // SAFETY: the caller's contract.
+            unsafe { $body($($arg),*) }
+        }
+    };
+}
+
 /// Sets the panels of the supernodes of `lists` to zero and adds in `entries` of `values`
 /// (`(index in values, factor position)`, every position in those panels).
 ///
@@ -615,89 +646,27 @@ fn both<A: Send, B: Send>(
     }
 }
 
-/// Eliminates the supernodes `list` in order, stopping early once `failed` is set (by this
-/// thread or the other). Returns how many pivots the modified elimination changed.
-///
-/// # Safety
-///
-/// `base` points at the whole factor; every supernode of `list` has had all its descendants
-/// eliminated before it (or is eliminated after them, in `list`'s order), no other thread
-/// touches the panels of `list` or of their ancestors that `sink` sends directly, and a
-/// [`Sink::Scratch`] covers every ancestor the other thread also writes.
-#[allow(clippy::too_many_arguments)]
-unsafe fn eliminate_all(
-    sn: &SymbolicSupernodalCholesky<usize>,
-    list: &[usize],
-    base: Shared,
-    sink: Sink<'_>,
-    work: &mut Workspace,
-    supernode_of: &[usize],
-    elimination: Elimination,
-    failed: &AtomicBool,
-) -> Result<usize, Breakdown> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2; the caller's contract is passed on.
-        return unsafe {
-            eliminate_all_avx2(
-                sn,
-                list,
-                base,
-                sink,
-                work,
-                supernode_of,
-                elimination,
-                failed,
-            )
-        };
-    }
-    // SAFETY: the caller's contract.
-    unsafe {
-        eliminate_in(
-            sn,
-            list,
-            base,
-            sink,
-            work,
-            supernode_of,
-            elimination,
-            failed,
-        )
-    }
-}
-
-/// [`eliminate_all`] compiled for AVX2 (256-bit loads and arithmetic; no FMA, so the
-/// factor is the same as the portable build's).
-///
-/// # Safety
-///
-/// The CPU has AVX2, and [`eliminate_all`]'s contract.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn eliminate_all_avx2(
-    sn: &SymbolicSupernodalCholesky<usize>,
-    list: &[usize],
-    base: Shared,
-    sink: Sink<'_>,
-    work: &mut Workspace,
-    supernode_of: &[usize],
-    elimination: Elimination,
-    failed: &AtomicBool,
-) -> Result<usize, Breakdown> {
-    // SAFETY: the caller's contract.
-    unsafe {
-        eliminate_in(
-            sn,
-            list,
-            base,
-            sink,
-            work,
-            supernode_of,
-            elimination,
-            failed,
-        )
-    }
+with_avx2! {
+    /// Eliminates the supernodes `list` in order ([`eliminate_in`], compiled for AVX2 where
+    /// the CPU has it), stopping early once `failed` is set (by this thread or the other).
+    /// Returns how many pivots the modified elimination changed.
+    ///
+    /// # Safety
+    ///
+    /// `base` points at the whole factor; every supernode of `list` has had all its
+    /// descendants eliminated before it (or is eliminated after them, in `list`'s order), no
+    /// other thread touches the panels of `list` or of their ancestors that `sink` sends
+    /// directly, and a [`Sink::Scratch`] covers every ancestor the other thread also writes.
+    unsafe fn eliminate_all(
+        sn: &SymbolicSupernodalCholesky<usize>,
+        list: &[usize],
+        base: Shared,
+        sink: Sink<'_>,
+        work: &mut Workspace,
+        supernode_of: &[usize],
+        elimination: Elimination,
+        failed: &AtomicBool,
+    ) -> Result<usize, Breakdown> => eliminate_in
 }
 
 /// The body of [`eliminate_all`], inlined into each of its instruction-set variants.
@@ -857,78 +826,37 @@ unsafe fn eliminate_in(
     Ok(changed)
 }
 
-/// The forward step of supernode `s` ([`forward_in`], compiled for AVX2 where the CPU has
-/// it: the same arithmetic either way).
-///
-/// # Safety
-///
-/// [`forward_in`]'s contract.
-unsafe fn forward(
-    sn: &SymbolicSupernodalCholesky<usize>,
-    s: usize,
-    factor: &[f64],
-    y: Shared,
-    second: Option<(Shared, &[usize], &[usize])>,
-    tmp: &mut Vec<f64>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        /// # Safety
-        ///
-        /// The CPU has AVX2, and [`forward_in`]'s contract.
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(
-            sn: &SymbolicSupernodalCholesky<usize>,
-            s: usize,
-            factor: &[f64],
-            y: Shared,
-            second: Option<(Shared, &[usize], &[usize])>,
-            tmp: &mut Vec<f64>,
-        ) {
-            // SAFETY: the caller's contract.
-            unsafe { forward_in(sn, s, factor, y, second, tmp) }
-        }
-        // SAFETY: the CPU has AVX2; the caller's contract.
-        return unsafe { avx2(sn, s, factor, y, second, tmp) };
-    }
-    // SAFETY: the caller's contract.
-    unsafe { forward_in(sn, s, factor, y, second, tmp) }
+with_avx2! {
+    /// The forward step of supernode `s` ([`forward_in`], compiled for AVX2 where the CPU
+    /// has it).
+    ///
+    /// # Safety
+    ///
+    /// [`forward_in`]'s contract.
+    unsafe fn forward(
+        sn: &SymbolicSupernodalCholesky<usize>,
+        s: usize,
+        factor: &[f64],
+        y: Shared,
+        second: Option<(Shared, &[usize], &[usize])>,
+        tmp: &mut Vec<f64>,
+    ) => forward_in
 }
 
-/// The backward step of supernode `s` ([`backward_in`], compiled for AVX2 where the CPU has
-/// it: the same arithmetic either way).
-///
-/// # Safety
-///
-/// [`backward_in`]'s contract.
-unsafe fn backward(
-    sn: &SymbolicSupernodalCholesky<usize>,
-    s: usize,
-    factor: &[f64],
-    y: Shared,
-    tmp: &mut Vec<f64>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        /// # Safety
-        ///
-        /// The CPU has AVX2, and [`backward_in`]'s contract.
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(
-            sn: &SymbolicSupernodalCholesky<usize>,
-            s: usize,
-            factor: &[f64],
-            y: Shared,
-            tmp: &mut Vec<f64>,
-        ) {
-            // SAFETY: the caller's contract.
-            unsafe { backward_in(sn, s, factor, y, tmp) }
-        }
-        // SAFETY: the CPU has AVX2; the caller's contract.
-        return unsafe { avx2(sn, s, factor, y, tmp) };
-    }
-    // SAFETY: the caller's contract.
-    unsafe { backward_in(sn, s, factor, y, tmp) }
+with_avx2! {
+    /// The backward step of supernode `s` ([`backward_in`], compiled for AVX2 where the CPU
+    /// has it).
+    ///
+    /// # Safety
+    ///
+    /// [`backward_in`]'s contract.
+    unsafe fn backward(
+        sn: &SymbolicSupernodalCholesky<usize>,
+        s: usize,
+        factor: &[f64],
+        y: Shared,
+        tmp: &mut Vec<f64>,
+    ) => backward_in
 }
 
 /// `top_j −= L_R[:, j]ᵀ z` for every column `j` of a panel (`nrows` rows, `top.len()`
