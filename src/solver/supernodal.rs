@@ -92,8 +92,10 @@ struct Workspace {
     block: Vec<f64>,
 }
 
-/// Two sets of disjoint subtrees of the supernodal tree, and the supernodes above them.
-#[derive(Debug)]
+/// Two sets of disjoint subtrees of the supernodal tree, and the supernodes above them. A tree
+/// not worth splitting is one half: every supernode in the first, the second and the top
+/// empty.
+#[derive(Debug, Default)]
 struct Split {
     /// every supernode of each half's subtrees, in increasing order
     halves: [Vec<usize>; 2],
@@ -136,8 +138,8 @@ pub(crate) struct Supernodal {
     scatter: Vec<usize>,
     /// the supernode of every (permuted) column
     supernode_of: Vec<usize>,
-    /// the split of the tree in two halves and a top (`None`: no split worth it)
-    split: Option<Split>,
+    /// the split of the tree in two halves and a top
+    split: Split,
     /// the second half's updates of top panels
     top_scratch: Vec<f64>,
     /// `scatter` by the part of the split that loads it (`split_scatter`)
@@ -155,7 +157,7 @@ impl Default for Supernodal {
         Supernodal {
             scatter: Vec::new(),
             supernode_of: Vec::new(),
-            split: None,
+            split: Split::default(),
             top_scratch: Vec::new(),
             part_scatter: Default::default(),
             work: Default::default(),
@@ -185,43 +187,22 @@ impl Supernodal {
         let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
             panic!("the supernodal factorisation needs a supernodal analysis");
         };
+        self.analyse(sn);
         if self.scatter.len() != values.len() {
             self.build_scatter(symbolic, col_ptr, row_idx);
-            self.split = Split::choose(sn, &self.supernode_of);
             self.split_scatter(sn);
         }
+        let parallel = self.parallel(threads, factor.len());
         let failed = AtomicBool::new(false);
         let supernode_of = &self.supernode_of;
         let [w0, w1] = &mut self.work;
-        let Some(split) = &self.split else {
-            factor.fill(0.0);
-            for (&at, &v) in self.scatter.iter().zip(values) {
-                if at != usize::MAX {
-                    factor[at] += v;
-                }
-            }
-            let all: Vec<usize> = (0..sn.n_supernodes()).collect();
-            let base = Shared(factor.as_mut_ptr());
-            // SAFETY: one thread, the whole factor.
-            return unsafe {
-                eliminate_all(
-                    sn,
-                    &all,
-                    base,
-                    Sink::Direct,
-                    w0,
-                    supernode_of,
-                    elimination,
-                    &failed,
-                )
-            };
-        };
+        let split = &self.split;
         assert_eq!(factor.len(), sn.col_ptr_for_val()[sn.n_supernodes()]);
         let top_scratch = &mut self.top_scratch;
         let [own_first, own_second] = &self.part_scatter;
         let base = Shared(factor.as_mut_ptr());
         let (first, second) = both(
-            threads >= 2 && factor.len() >= self.parallel_min_entries,
+            parallel,
             // SAFETY (both halves): see `Shared` — each half's own panels; the first half
             // writes the top panels, the second their scratch copy. Each half first sets its
             // panels to its entries of `A` (the first half the top's too).
@@ -299,77 +280,90 @@ impl Supernodal {
         let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
             panic!("the supernodal solve needs a supernodal analysis");
         };
+        self.analyse(sn);
         let n = rhs.len();
         let fwd = permutation(symbolic, false);
         let fwd = &fwd[..];
         self.permuted.clear();
         self.permuted.extend(fwd.iter().map(|&i| rhs[i]));
         let y = Shared(self.permuted.as_mut_ptr());
+        let parallel = self.parallel(threads, factor.len());
         let supernode_of = &self.supernode_of;
         let [w0, w1] = &mut self.work;
-        match &self.split {
-            None => {
-                for s in 0..sn.n_supernodes() {
-                    // SAFETY: one thread.
-                    unsafe { forward(sn, s, factor, y, None, &mut w0.update) };
+        let split = &self.split;
+        self.second.clear();
+        self.second.resize(n, 0.0);
+        let second = Shared(self.second.as_mut_ptr());
+        let into_second = Some((second, &split.top_offset[..], &supernode_of[..]));
+        both(
+            parallel,
+            // SAFETY: the first half's rows and the top rows.
+            || unsafe {
+                for &s in &split.halves[0] {
+                    forward(sn, s, factor, y, None, &mut w0.update);
                 }
-                for s in (0..sn.n_supernodes()).rev() {
-                    // SAFETY: one thread.
-                    unsafe { backward(sn, s, factor, y, &mut w0.update) };
+            },
+            // SAFETY: the second half's rows; its pushes into top rows go to `second`.
+            || unsafe {
+                for &s in &split.halves[1] {
+                    forward(sn, s, factor, y, into_second, &mut w1.update);
                 }
-            }
-            Some(split) => {
-                let parallel = threads >= 2 && factor.len() >= self.parallel_min_entries;
-                self.second.clear();
-                self.second.resize(n, 0.0);
-                let second = Shared(self.second.as_mut_ptr());
-                let into_second = Some((second, &split.top_offset[..], &supernode_of[..]));
-                both(
-                    parallel,
-                    // SAFETY: the first half's rows and the top rows.
-                    || unsafe {
-                        for &s in &split.halves[0] {
-                            forward(sn, s, factor, y, None, &mut w0.update);
-                        }
-                    },
-                    // SAFETY: the second half's rows; its pushes into top rows go to `second`.
-                    || unsafe {
-                        for &s in &split.halves[1] {
-                            forward(sn, s, factor, y, into_second, &mut w1.update);
-                        }
-                    },
-                );
-                for (v, &u) in self.permuted.iter_mut().zip(&self.second) {
-                    *v += u;
-                }
-                for &s in &split.top {
-                    // SAFETY: one thread.
-                    unsafe { forward(sn, s, factor, y, None, &mut w0.update) };
-                }
-                for &s in split.top.iter().rev() {
-                    // SAFETY: one thread.
-                    unsafe { backward(sn, s, factor, y, &mut w0.update) };
-                }
-                both(
-                    parallel,
-                    // SAFETY (both halves): each reads its ancestors' final rows and writes
-                    // its own.
-                    || unsafe {
-                        for &s in split.halves[0].iter().rev() {
-                            backward(sn, s, factor, y, &mut w0.update);
-                        }
-                    },
-                    || unsafe {
-                        for &s in split.halves[1].iter().rev() {
-                            backward(sn, s, factor, y, &mut w1.update);
-                        }
-                    },
-                );
+            },
+        );
+        if !split.top.is_empty() {
+            for (v, &u) in self.permuted.iter_mut().zip(&self.second) {
+                *v += u;
             }
         }
+        for &s in &split.top {
+            // SAFETY: one thread.
+            unsafe { forward(sn, s, factor, y, None, &mut w0.update) };
+        }
+        for &s in split.top.iter().rev() {
+            // SAFETY: one thread.
+            unsafe { backward(sn, s, factor, y, &mut w0.update) };
+        }
+        both(
+            parallel,
+            // SAFETY (both halves): each reads its ancestors' final rows and writes
+            // its own.
+            || unsafe {
+                for &s in split.halves[0].iter().rev() {
+                    backward(sn, s, factor, y, &mut w0.update);
+                }
+            },
+            || unsafe {
+                for &s in split.halves[1].iter().rev() {
+                    backward(sn, s, factor, y, &mut w1.update);
+                }
+            },
+        );
         for (&i, &v) in fwd.iter().zip(&self.permuted) {
             rhs[i] = v;
         }
+    }
+
+    /// The supernode of every column and the split, from the symbolic analysis alone: once,
+    /// before the first factorisation or solve (a solve may come first, with a factor of
+    /// faer's; a `Supernodal` serves one analysis).
+    fn analyse(&mut self, sn: &SymbolicSupernodalCholesky<usize>) {
+        let n = sn.supernode_end().last().copied().unwrap_or(0);
+        if self.supernode_of.len() == n {
+            return;
+        }
+        let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+        self.supernode_of.clear();
+        self.supernode_of.resize(n, 0);
+        for s in 0..sn.n_supernodes() {
+            self.supernode_of[begin[s]..end[s]].fill(s);
+        }
+        self.split = Split::choose(sn, &self.supernode_of);
+    }
+
+    /// Whether the two halves run at once: two threads allowed, a second half, and a factor
+    /// large enough to pay for a thread.
+    fn parallel(&self, threads: usize, factor_len: usize) -> bool {
+        threads >= 2 && !self.split.halves[1].is_empty() && factor_len >= self.parallel_min_entries
     }
 
     /// The entries of `A` in each part of the split, as `(index in values, factor position)`
@@ -378,12 +372,9 @@ impl Supernodal {
         for part in &mut self.part_scatter {
             part.clear();
         }
-        let Some(split) = &self.split else {
-            return;
-        };
         let val_ptr = sn.col_ptr_for_val();
         let mut second = vec![false; sn.n_supernodes()];
-        for &s in &split.halves[1] {
+        for &s in &self.split.halves[1] {
             second[s] = true;
         }
         for (k, &at) in self.scatter.iter().enumerate() {
@@ -408,10 +399,6 @@ impl Supernodal {
         let inverse = permutation(symbolic, true);
         let begin = sn.supernode_begin();
         let end = sn.supernode_end();
-        self.supernode_of.resize(n, 0);
-        for s in 0..sn.n_supernodes() {
-            self.supernode_of[begin[s]..end[s]].fill(s);
-        }
         self.scatter.clear();
         for col in 0..n {
             for &row in &row_idx[col_ptr[col]..col_ptr[col + 1]] {
@@ -463,9 +450,10 @@ struct Candidate {
 }
 
 impl Split {
-    /// The split whose estimated time `top + max(half)` is least, or `None` if that is above
-    /// 80 % of the sequential estimate (a tree without two large independent subtrees).
-    fn choose(sn: &SymbolicSupernodalCholesky<usize>, supernode_of: &[usize]) -> Option<Split> {
+    /// The split whose estimated time `top + max(half)` is least, or the whole tree as one
+    /// half if that is above 80 % of the sequential estimate (a tree without two large
+    /// independent subtrees).
+    fn choose(sn: &SymbolicSupernodalCholesky<usize>, supernode_of: &[usize]) -> Split {
         let n_s = sn.n_supernodes();
         let begin = sn.supernode_begin();
         let end = sn.supernode_end();
@@ -525,14 +513,20 @@ impl Split {
             }
         }
         let Candidate {
-            estimate,
             pool,
             mut top,
             side,
-        } = best?;
-        if estimate > 0.8 * total {
-            return None;
-        }
+            ..
+        } = match best {
+            Some(best) if best.estimate <= 0.8 * total => best,
+            _ => {
+                return Split {
+                    halves: [(0..n_s).collect(), Vec::new()],
+                    top_offset: vec![usize::MAX; n_s],
+                    ..Split::default()
+                }
+            }
+        };
         let mut halves = [Vec::new(), Vec::new()];
         let mut stack = Vec::new();
         for (&r, &h) in pool.iter().zip(&side) {
@@ -553,12 +547,12 @@ impl Split {
             top_offset[t] = top_len;
             top_len += val_ptr[t + 1] - val_ptr[t];
         }
-        Some(Split {
+        Split {
             halves,
             top,
             top_offset,
             top_len,
-        })
+        }
     }
 }
 
@@ -1152,7 +1146,7 @@ mod tests {
         };
         let one = ours(&mut engine, &symbolic, &a, Elimination::Cholesky, 1).unwrap();
         let two = ours(&mut engine, &symbolic, &a, Elimination::Cholesky, 2).unwrap();
-        let chosen = engine.split.as_ref().expect("the grid's tree splits");
+        let chosen = &engine.split;
         assert!(!chosen.halves[0].is_empty() && !chosen.halves[1].is_empty());
         assert!(!chosen.top.is_empty());
         let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
@@ -1204,6 +1198,52 @@ mod tests {
             .iter()
             .zip(&solutions[1])
             .all(|(x, y)| x.to_bits() == y.to_bits()));
+        // A solve may come before any factorisation of ours (`export-hessian`'s reference
+        // solves with faer's factor): it analyses the tree itself.
+        let mut fresh = Supernodal::default();
+        let mut x = b.clone();
+        fresh.solve_in_place(&symbolic, &reference, &mut x, 2);
+        let d = max_relative_difference(&x, &solutions[0]);
+        assert!(d < 1e-12, "{d:e}");
+    }
+
+    /// A tree without two large independent subtrees (a 2 × 2 grid of nodes) is not split:
+    /// it is one half, every supernode in order, and factor and solve are still faer's to
+    /// rounding on one thread and two.
+    #[test]
+    fn a_tree_not_worth_splitting_is_one_half() {
+        let a = grid(2, 0.0);
+        let symbolic = analyse(&a);
+        let reference = faer_llt(&symbolic, &a).expect("the grid is positive definite");
+        let mut engine = Supernodal {
+            parallel_min_entries: 0,
+            ..Supernodal::default()
+        };
+        let factor = ours(&mut engine, &symbolic, &a, Elimination::Cholesky, 2).unwrap();
+        let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
+            unreachable!()
+        };
+        assert_eq!(
+            engine.split.halves[0],
+            (0..sn.n_supernodes()).collect::<Vec<_>>()
+        );
+        assert!(engine.split.halves[1].is_empty() && engine.split.top.is_empty());
+        assert!(!engine.parallel(2, factor.len()));
+        let n = a.col_ptr.len() - 1;
+        let b: Vec<f64> = (0..n).map(|i| (0.37 * i as f64).sin() + 0.5).collect();
+        let (mut x, mut r) = (b.clone(), b.clone());
+        engine.solve_in_place(&symbolic, &factor, &mut x, 2);
+        let mut buffer =
+            faer::dyn_stack::MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        faer::sparse::linalg::cholesky::LltRef::new(&symbolic, &reference)
+            .solve_in_place_with_conj(
+                faer::Conj::No,
+                MatMut::from_column_major_slice_mut(&mut r, n, 1),
+                Par::Seq,
+                faer::dyn_stack::MemStack::new(&mut buffer),
+            );
+        let d = max_relative_difference(&x, &r);
+        assert!(d < 1e-13, "{d:e}");
     }
 
     /// Past its smallest eigenvalue the shifted grid is indefinite: both eliminations stop,
@@ -1256,7 +1296,7 @@ mod tests {
         let c2 = engine
             .factorize(&symbolic, &mut two, input, Elimination::Modified(rule), 2)
             .unwrap();
-        assert!(engine.split.is_some());
+        assert!(!engine.split.halves[1].is_empty());
         assert!(c1 > 0, "the indefinite grid has pivots to change");
         assert_eq!(c1, c2);
         assert!(one
