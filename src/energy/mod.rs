@@ -375,10 +375,62 @@ impl Energy for EnergySet {
         }
     }
 
+    /// The terms in order; a pattern sink records where each begins
+    /// (`HessianTriplets::mark`), so that on a marked values sink a sum large enough
+    /// assembles in two parts — the terms up to the mark that best halves the entries, and the
+    /// rest into a buffer added in afterwards — at once on two threads where the sink allows:
+    /// assembly is otherwise a one-thread stage between two-thread factorisations, and on the
+    /// contact scenes half of a step. The values are the same for one thread and two (the same
+    /// split, the same sums in the same order).
+    ///
+    /// The spawned thread takes the first part and the calling thread the second, where the
+    /// contact terms come (scenes list them last), so that their per-pair buffers and caches
+    /// stay on the thread that also runs the line search.
     fn add_hessian(&self, x: &[f64], mode: HessianMode, out: &mut HessianTriplets) {
-        for t in self.terms.iter().filter(|t| t.has_hessian()) {
+        let terms: Vec<&dyn Energy> = self
+            .terms
+            .iter()
+            .filter(|t| t.has_hessian())
+            .map(|t| t.as_ref())
+            .collect();
+        let mut buffer = Vec::new();
+        if let Some(mut halves) = out.split(terms.len(), &mut buffer) {
+            let (first, second) = terms.split_at(halves.terms);
+            let sink = &mut halves.second;
+            let mut run_second = move || {
+                for t in second {
+                    t.add_hessian(x, mode, sink);
+                }
+            };
+            if halves.parallel {
+                std::thread::scope(|scope| {
+                    let out = &mut *out;
+                    let handle = scope.spawn(move || {
+                        for t in first {
+                            t.add_hessian(x, mode, out);
+                        }
+                    });
+                    run_second();
+                    if let Err(panic) = handle.join() {
+                        std::panic::resume_unwind(panic);
+                    }
+                });
+            } else {
+                for t in first {
+                    t.add_hessian(x, mode, out);
+                }
+                run_second();
+            }
+            let second_ok = !halves.second.mismatched();
+            drop(halves);
+            out.join(second_ok, &buffer);
+            return;
+        }
+        for t in terms {
+            out.mark();
             t.add_hessian(x, mode, out);
         }
+        out.mark();
     }
 
     fn has_hessian(&self) -> bool {

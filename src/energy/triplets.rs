@@ -16,6 +16,14 @@ enum Sink<'a> {
         values: &'a mut [f64],
         cursor: usize,
     },
+    /// [`Sink::Values`] whose pattern also recorded where each term of a sum began
+    /// ([`HessianTriplets::mark`]), so that a sum of terms may assemble in two parts at once.
+    Marked {
+        slots: &'a [u32],
+        values: &'a mut [f64],
+        marks: &'a [usize],
+        threads: usize,
+    },
     /// Accumulate a dense symmetric matrix over all DOFs (for derivative checks).
     Dense { n: usize, matrix: &'a mut [f64] },
     /// Accumulate the quadratic form `vᵀHv` over all DOFs, without storing `H`.
@@ -33,6 +41,20 @@ pub struct HessianTriplets<'a> {
     full_to_free: &'a [u32],
     sink: Sink<'a>,
     overflow: bool,
+    /// the number of entries recorded at each [`HessianTriplets::mark`] (pattern sinks)
+    marks: Vec<usize>,
+}
+
+/// A sum's terms split in two at a recorded mark ([`HessianTriplets::split`]): the first
+/// `terms` go to the sink itself, the rest to [`Halves::second`], which adds into its own
+/// buffer from the slot cursor at the mark on.
+pub(crate) struct Halves<'a> {
+    /// how many of the sum's terms the first half takes
+    pub terms: usize,
+    /// whether the halves should run at once (the sink was given two threads or more)
+    pub parallel: bool,
+    /// the sink of the remaining terms
+    pub second: HessianTriplets<'a>,
 }
 
 impl<'a> HessianTriplets<'a> {
@@ -46,6 +68,7 @@ impl<'a> HessianTriplets<'a> {
             full_to_free,
             sink: Sink::Pattern { rows, cols },
             overflow: false,
+            marks: Vec::new(),
         }
     }
 
@@ -59,7 +82,118 @@ impl<'a> HessianTriplets<'a> {
                 cursor: 0,
             },
             overflow: false,
+            marks: Vec::new(),
         }
+    }
+
+    /// [`HessianTriplets::values`] on a pattern that recorded where each term of a sum began
+    /// (`marks`, from [`HessianTriplets::take_marks`]): a sum large enough assembles its terms
+    /// in two parts, at once when `threads ≥ 2` — the same values for every thread count.
+    pub(crate) fn values_marked(
+        full_to_free: &'a [u32],
+        slots: &'a [u32],
+        values: &'a mut [f64],
+        marks: &'a [usize],
+        threads: usize,
+    ) -> Self {
+        Self {
+            full_to_free,
+            sink: Sink::Marked {
+                slots,
+                values,
+                marks,
+                threads,
+            },
+            overflow: false,
+            marks: Vec::new(),
+        }
+    }
+
+    /// Records, in a pattern sink, how many entries have been pushed so far: a sum of terms
+    /// marks the start of each term and the end of the last (other sinks ignore it).
+    pub(crate) fn mark(&mut self) {
+        if let Sink::Pattern { rows, .. } = &self.sink {
+            self.marks.push(rows.len());
+        }
+    }
+
+    /// The counts [`HessianTriplets::mark`] recorded, in order.
+    pub(crate) fn take_marks(&mut self) -> Vec<usize> {
+        std::mem::take(&mut self.marks)
+    }
+
+    /// Splits a marked sink's sum of `terms` terms in two at the mark that best halves its
+    /// entries, the second half adding into `buffer` (zeroed, the values' length); the sink
+    /// becomes a plain one for the first half, which must end at that mark
+    /// ([`HessianTriplets::join`] checks). `None` — and the sink a plain one — where the
+    /// marks are not those of `terms` terms or the sum is too small to be worth two parts.
+    pub(crate) fn split<'b>(&mut self, terms: usize, buffer: &'b mut Vec<f64>) -> Option<Halves<'b>>
+    where
+        'a: 'b,
+    {
+        /// Sums with fewer entries assemble in one part: not tuned, but a thread's start (tens
+        /// of µs) and the buffer's two passes should stay small beside the assembly's.
+        const SPLIT_MIN_ENTRIES: usize = 20_000;
+        let sink = std::mem::replace(&mut self.sink, Sink::Quadratic { v: &[], sum: 0.0 });
+        let Sink::Marked {
+            slots,
+            values,
+            marks,
+            threads,
+        } = sink
+        else {
+            self.sink = sink;
+            return None;
+        };
+        let halves = (marks.len() == terms + 1
+            && terms >= 2
+            && marks[0] == 0
+            && marks[terms] == slots.len()
+            && slots.len() >= SPLIT_MIN_ENTRIES)
+            .then(|| {
+                let total = slots.len();
+                (1..terms)
+                    .min_by_key(|&k| marks[k].abs_diff(total - marks[k]))
+                    .unwrap_or(1)
+            })
+            .map(|at| {
+                buffer.clear();
+                buffer.resize(values.len(), 0.0);
+                Halves {
+                    terms: at,
+                    parallel: threads >= 2,
+                    second: HessianTriplets {
+                        full_to_free: self.full_to_free,
+                        sink: Sink::Values {
+                            slots,
+                            values: buffer,
+                            cursor: marks[at],
+                        },
+                        overflow: false,
+                        marks: Vec::new(),
+                    },
+                }
+            });
+        let end = halves.as_ref().map_or(slots.len(), |h| marks[h.terms]);
+        self.sink = Sink::Values {
+            slots: &slots[..end],
+            values,
+            cursor: 0,
+        };
+        halves
+    }
+
+    /// Adds the second half's values (`buffer`) in after both halves are done; `second_ok`:
+    /// the second half's sink was not [`HessianTriplets::mismatched`]. The sink itself still
+    /// checks the first half (its slots end at the mark), so it reports a mismatch if either
+    /// half pushed other than its share of the recorded sequence.
+    pub(crate) fn join(&mut self, second_ok: bool, buffer: &[f64]) {
+        if let Sink::Values { values, .. } = &mut self.sink {
+            for (v, &b) in values.iter_mut().zip(buffer) {
+                *v += b;
+            }
+        }
+        self.overflow |= !second_ok;
     }
 
     /// A sink that accumulates a dense, symmetric `n × n` matrix (row-major) over all DOFs,
@@ -72,6 +206,7 @@ impl<'a> HessianTriplets<'a> {
             full_to_free: identity,
             sink: Sink::Dense { n, matrix },
             overflow: false,
+            marks: Vec::new(),
         }
     }
 
@@ -100,6 +235,7 @@ impl<'a> HessianTriplets<'a> {
             full_to_free: identity,
             sink: Sink::Quadratic { v, sum: 0.0 },
             overflow: false,
+            marks: Vec::new(),
         }
     }
 
@@ -141,6 +277,10 @@ impl<'a> HessianTriplets<'a> {
                     None => self.overflow = true,
                 }
                 *cursor += 1;
+            }
+            Sink::Marked { .. } => {
+                self.unmark();
+                self.push(row, col, value);
             }
             Sink::Dense { n, matrix } => {
                 let (r, c) = (fr as usize, fc as usize);
@@ -208,10 +348,23 @@ impl<'a> HessianTriplets<'a> {
         }
     }
 
+    /// A marked sink pushed into directly (not through a split sum) is a plain values sink.
+    fn unmark(&mut self) {
+        self.sink = match std::mem::replace(&mut self.sink, Sink::Quadratic { v: &[], sum: 0.0 }) {
+            Sink::Marked { slots, values, .. } => Sink::Values {
+                slots,
+                values,
+                cursor: 0,
+            },
+            other => other,
+        };
+    }
+
     /// Whether more entries were pushed than the recorded pattern holds (the topology changed).
     pub fn mismatched(&self) -> bool {
         match &self.sink {
             Sink::Values { slots, cursor, .. } => self.overflow || *cursor != slots.len(),
+            Sink::Marked { slots, .. } => !slots.is_empty(),
             _ => false,
         }
     }

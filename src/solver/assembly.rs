@@ -8,15 +8,17 @@
 
 use crate::energy::{Energy, HessianMode, HessianTriplets};
 
-/// The `(row, column)` free-DOF indices of every entry `push` pushes, in push order.
-fn pushed(full_to_free: &[u32], push: impl FnOnce(&mut HessianTriplets)) -> (Vec<u32>, Vec<u32>) {
+/// The `(row, column)` free-DOF indices of every entry `push` pushes, in push order, and the
+/// marks a sum of terms recorded ([`HessianTriplets::mark`]).
+fn pushed(
+    full_to_free: &[u32],
+    push: impl FnOnce(&mut HessianTriplets),
+) -> (Vec<u32>, Vec<u32>, Vec<usize>) {
     let (mut rows, mut cols) = (Vec::new(), Vec::new());
-    push(&mut HessianTriplets::pattern(
-        full_to_free,
-        &mut rows,
-        &mut cols,
-    ));
-    (rows, cols)
+    let mut sink = HessianTriplets::pattern(full_to_free, &mut rows, &mut cols);
+    push(&mut sink);
+    let marks = sink.take_marks();
+    (rows, cols, marks)
 }
 
 /// A lower-triangular CSC pattern over the free DOFs and the slot of every pushed entry.
@@ -32,6 +34,11 @@ pub struct HessianPattern {
     pub slots: Vec<u32>,
     /// value slot of each diagonal entry
     pub diagonal: Vec<u32>,
+    /// entries pushed before each term of a sum began, and in all (empty if the pushes were
+    /// not a marked sum): where [`HessianPattern::assemble`] may split the sum in two
+    pub marks: Vec<usize>,
+    /// threads an assembly may use (1 unless set: the values are the same either way)
+    pub threads: usize,
 }
 
 impl HessianPattern {
@@ -58,12 +65,12 @@ impl HessianPattern {
         n: usize,
         push: impl FnOnce(&mut HessianTriplets),
     ) -> Self {
-        let (rows, cols) = pushed(full_to_free, push);
-        Self::from_entries(&rows, &cols, n)
+        let (rows, cols, marks) = pushed(full_to_free, push);
+        Self::from_entries(&rows, &cols, marks, n)
     }
 
     /// The pattern of the entries `(rows[k], cols[k])`, pushed in that order.
-    fn from_entries(rows: &[u32], cols: &[u32], n: usize) -> Self {
+    fn from_entries(rows: &[u32], cols: &[u32], marks: Vec<usize>, n: usize) -> Self {
         // Sort (col, row) keys of pushed entries plus the diagonal, then deduplicate.
         let mut keys: Vec<u64> = rows
             .iter()
@@ -88,6 +95,8 @@ impl HessianPattern {
             row_idx,
             slots: Vec::new(),
             diagonal: Vec::new(),
+            marks,
+            threads: 1,
         };
         let diagonal: Vec<u32> = (0..n as u32).collect();
         // Every key is in the structure built from them, so neither lookup can fail; an empty
@@ -128,16 +137,19 @@ impl HessianPattern {
         full_to_free: &[u32],
         n: usize,
     ) -> (Self, bool) {
-        let (rows, cols) = pushed(full_to_free, |sink| {
+        let (rows, cols, marks) = pushed(full_to_free, |sink| {
             energy.add_hessian(x, HessianMode::Exact, sink)
         });
         let kept = previous.filter(|p| p.n == n).and_then(|p| {
-            p.slots_of(&rows, &cols)
-                .map(|slots| Self { slots, ..p.clone() })
+            p.slots_of(&rows, &cols).map(|slots| Self {
+                slots,
+                marks: marks.clone(),
+                ..p.clone()
+            })
         });
         match kept {
             Some(p) => (p, false),
-            None => (Self::from_entries(&rows, &cols, n), true),
+            None => (Self::from_entries(&rows, &cols, marks, n), true),
         }
     }
 
@@ -192,7 +204,17 @@ impl HessianPattern {
         values.clear();
         values.resize(self.nnz(), 0.0);
         let ok = {
-            let mut sink = HessianTriplets::values(full_to_free, &self.slots, values);
+            let mut sink = if self.marks.is_empty() {
+                HessianTriplets::values(full_to_free, &self.slots, values)
+            } else {
+                HessianTriplets::values_marked(
+                    full_to_free,
+                    &self.slots,
+                    values,
+                    &self.marks,
+                    self.threads,
+                )
+            };
             push(&mut sink);
             !sink.mismatched()
         };
@@ -317,5 +339,91 @@ mod tests {
             refitted,
             HessianPattern::build(&coupled, &x, &map.full_to_free, 12)
         );
+    }
+}
+
+#[cfg(test)]
+mod split_tests {
+    use super::*;
+    use crate::energy::{EnergySet, Spring, Springs};
+    use crate::model::DofMap;
+
+    /// A ring of `nodes` nodes with springs to the next and the one after (`2 × nodes`
+    /// springs, 21 entries each), as two terms of a sum split after `first` springs; `extra`
+    /// adds one spring (0–5, a coupling not yet in the ring) to the second term.
+    fn two_terms(nodes: usize, first: usize, extra: bool) -> EnergySet {
+        let mut springs: Vec<Spring> = (0..nodes)
+            .flat_map(|i| [(i, (i + 1) % nodes), (i, (i + 2) % nodes)])
+            .enumerate()
+            .map(|(k, (a, b))| Spring::new(a, b, 10.0 + (k % 7) as f64, 0.9))
+            .collect();
+        if extra {
+            springs.push(Spring::new(0, 5, 3.0, 1.0));
+        }
+        let (a, b) = springs.split_at(first);
+        let mut set = EnergySet::new();
+        set.push(Springs::new(a.to_vec(), nodes).unwrap());
+        set.push(Springs::new(b.to_vec(), nodes).unwrap());
+        set
+    }
+
+    fn assemble(
+        pattern: &HessianPattern,
+        energy: &dyn Energy,
+        x: &[f64],
+        map: &DofMap,
+    ) -> Option<Vec<f64>> {
+        let mut values = Vec::new();
+        let inertia = vec![1.0; pattern.n];
+        pattern
+            .assemble(
+                energy,
+                x,
+                &map.full_to_free,
+                HessianMode::Exact,
+                &inertia,
+                &mut values,
+            )
+            .then_some(values)
+    }
+
+    /// The sum assembled in two halves (at once on two threads, or one after the other)
+    /// equals the terms' sum pushed one entry after another (the marks ignored) to rounding,
+    /// and the two thread counts agree to the bit; a half that pushes other than its share of
+    /// the recorded entries is a mismatch. Red if the second half's buffer is not added in, if
+    /// it starts at the wrong mark, or if the join ignores the second half's count (the first
+    /// half's is the sink's own check).
+    #[test]
+    fn a_sum_assembled_in_two_halves_is_the_sum() {
+        let nodes = 600;
+        let set = two_terms(nodes, 500, false);
+        let map = DofMap::new(&vec![false; nodes]);
+        let x: Vec<f64> = (0..3 * nodes)
+            .map(|k| (k as f64 * 0.37).sin() + (k / 3) as f64)
+            .collect();
+        let mut pattern = HessianPattern::build(&set, &x, &map.full_to_free, 3 * nodes);
+        assert_eq!(pattern.marks, vec![0, 500 * 21, 2 * nodes * 21]);
+        assert!(pattern.slots.len() >= 20_000, "large enough to split");
+        let plain = HessianPattern {
+            marks: Vec::new(),
+            ..pattern.clone()
+        };
+        let reference = assemble(&plain, &set, &x, &map).unwrap();
+        let mut by_threads = Vec::new();
+        for threads in [1, 2] {
+            pattern.threads = threads;
+            let values = assemble(&pattern, &set, &x, &map).unwrap();
+            for (v, r) in values.iter().zip(&reference) {
+                approx::assert_relative_eq!(*v, *r, epsilon = 1e-12, max_relative = 1e-14);
+            }
+            by_threads.push(values);
+        }
+        assert_eq!(by_threads[0], by_threads[1]);
+        // One spring moved from the second term to the first: the same entries in all, but
+        // the first half runs past its mark.
+        assert!(assemble(&pattern, &two_terms(nodes, 501, false), &x, &map).is_none());
+        assert!(assemble(&pattern, &two_terms(nodes, 499, false), &x, &map).is_none());
+        // One spring more in the second term.
+        assert!(assemble(&pattern, &two_terms(nodes, 500, true), &x, &map).is_none());
     }
 }

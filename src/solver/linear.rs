@@ -24,8 +24,9 @@ use super::modified_ldlt::{gmw_bound, PivotRule};
 use super::supernodal::{Elimination, Supernodal};
 
 /// Threads of the f64 factorisations and solves (`supernodal`: the elimination tree split
-/// into two halves that run at once; the result is the same for every choice, only the time
-/// differs). faer's own kernels (the f32 preconditioner) stay sequential: its rayon
+/// into two halves that run at once) and of the Hessian's assembly (a sum of terms in two
+/// parts, [`crate::energy::EnergySet`]); the result is the same for every choice, only the
+/// time differs. faer's own kernels (the f32 preconditioner) stay sequential: its rayon
 /// parallelism was slower than one thread on every size measured (README, *Speed*).
 ///
 /// The default is every core (`Threads(0)`): on the benchmark cloth at N = 81 the step took

@@ -222,7 +222,7 @@ impl NewtonCache {
         stats: &mut StepStats,
     ) -> Result<(), String> {
         let t = Instant::now();
-        let analyse = self.assemble_values(ip, y, mode);
+        let analyse = self.assemble_values(ip, y, mode, settings.parallelism.threads());
         stats.timings.assembly += t.elapsed();
         let Some(pattern) = analyse else {
             return Ok(());
@@ -248,11 +248,13 @@ impl NewtonCache {
 
     /// Writes the values of `H(y)`; returns a new pattern when the old one no longer fits (the
     /// caller analyses it).
+    /// `threads`: what the assembly may use ([`HessianPattern::threads`]).
     fn assemble_values(
         &mut self,
         ip: &IncrementalPotential,
         y: &[f64],
         mode: HessianMode,
+        threads: usize,
     ) -> Option<HessianPattern> {
         let map = ip.dof_map();
         let energy = ip.energy();
@@ -276,9 +278,10 @@ impl NewtonCache {
         }
         // The terms push a new sequence; where it adds no coupling the structure, its order
         // and its analysis stay.
-        let (pattern, new) = ip.with_full(y, |x| {
+        let (mut pattern, new) = ip.with_full(y, |x| {
             HessianPattern::refit(self.pattern.as_ref(), energy, x, &map.full_to_free, n)
         });
+        pattern.threads = threads;
         ip.with_full(y, |x| {
             pattern.assemble(
                 energy,
@@ -1254,6 +1257,8 @@ mod tests {
                 row_idx,
                 slots: Vec::new(),
                 diagonal,
+                marks: Vec::new(),
+                threads: 1,
             }),
             values,
             cholesky: Some(cholesky),

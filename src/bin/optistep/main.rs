@@ -81,8 +81,8 @@ pub struct Overrides {
     /// Newton's starting point (predictor, predictor-with-gravity, previous)
     #[arg(long = "initial-guess")]
     pub initial_guess: Option<String>,
-    /// factorisation and solve threads (0 = all cores, the default; 1 = sequential; the
-    /// elimination tree is split in two, so more than 2 add nothing; results do not change)
+    /// factorisation, solve and Hessian-assembly threads (0 = all cores, the default; 1 =
+    /// sequential; the work is split in two, so more than 2 add nothing; results do not change)
     #[arg(long, allow_negative_numbers = true)]
     pub threads: Option<i64>,
     /// trust-region: inner iterations with a reused factor before refactorising
