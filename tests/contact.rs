@@ -461,3 +461,32 @@ fn a_collision_check_that_cuts_a_step_is_recorded_as_its_bound() {
     let last = &steps[steps.len() - 1].history;
     assert!(last.iter().all(|r| r.step_bound == 1.0), "{last:?}");
 }
+
+/// A contact scene whose Hessian is a sum of terms large enough to assemble in two parts
+/// (`shell-sphere` at 20²: bending, membrane and contact, ~10⁵ entries) runs to the same
+/// positions, to the bit, on one thread and on two: the assembly's split does not depend on
+/// the thread count, so neither do its sums. Red if the split were chosen by the thread count
+/// (the sums' order would then differ) or a part's values went missing on one path.
+#[test]
+fn a_contact_scene_runs_the_same_on_one_thread_and_two() {
+    let mut scene = Scene::builtin("shell-sphere")
+        .expect("built-in")
+        .expect("valid");
+    scene.set_resolution(20).unwrap();
+    let run = |threads: i64| {
+        let mut s = scene.clone();
+        s.solver.parallelism =
+            optistep::solver::Parallelism::from_threads(threads, "threads").unwrap();
+        let mut sim = s.simulation().unwrap();
+        let mut iterations = 0;
+        for _ in 0..12 {
+            iterations += sim.step().unwrap().newton_iterations;
+        }
+        (sim.system().positions.clone(), iterations)
+    };
+    let (one, its_one) = run(1);
+    let (two, its_two) = run(2);
+    assert!(its_one > 12, "the drape iterates: {its_one}");
+    assert_eq!(its_one, its_two);
+    assert_eq!(one, two);
+}
