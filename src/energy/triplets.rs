@@ -124,8 +124,8 @@ impl<'a> HessianTriplets<'a> {
 
     /// Splits a marked sink's sum of `terms` terms in two at the mark that best halves its
     /// entries, the second half adding into `buffer` (zeroed, the values' length); the sink
-    /// becomes a plain one for the first half, which must end at that mark
-    /// ([`HessianTriplets::join`] checks). `None` — and the sink a plain one — where the
+    /// becomes a plain one for the first half, its slots ending at that mark (so that its own
+    /// [`HessianTriplets::mismatched`] checks the first half's count). `None` — and the sink a plain one — where the
     /// marks are not those of `terms` terms or the sum is too small to be worth two parts.
     pub(crate) fn split<'b>(&mut self, terms: usize, buffer: &'b mut Vec<f64>) -> Option<Halves<'b>>
     where
@@ -134,7 +134,7 @@ impl<'a> HessianTriplets<'a> {
         /// Sums with fewer entries assemble in one part: not tuned, but a thread's start (tens
         /// of µs) and the buffer's two passes should stay small beside the assembly's.
         const SPLIT_MIN_ENTRIES: usize = 20_000;
-        let sink = std::mem::replace(&mut self.sink, Sink::Quadratic { v: &[], sum: 0.0 });
+        let sink = self.take_sink();
         let Sink::Marked {
             slots,
             values,
@@ -348,9 +348,14 @@ impl<'a> HessianTriplets<'a> {
         }
     }
 
+    /// The sink, moved out for a caller that puts one back (an empty placeholder meanwhile).
+    fn take_sink(&mut self) -> Sink<'a> {
+        std::mem::replace(&mut self.sink, Sink::Quadratic { v: &[], sum: 0.0 })
+    }
+
     /// A marked sink pushed into directly (not through a split sum) is a plain values sink.
     fn unmark(&mut self) {
-        self.sink = match std::mem::replace(&mut self.sink, Sink::Quadratic { v: &[], sum: 0.0 }) {
+        self.sink = match self.take_sink() {
             Sink::Marked { slots, values, .. } => Sink::Values {
                 slots,
                 values,

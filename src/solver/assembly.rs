@@ -228,7 +228,7 @@ impl HessianPattern {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::energy::{Spring, Springs};
+    use crate::energy::{EnergySet, Spring, Springs};
     use crate::model::DofMap;
 
     #[test]
@@ -340,13 +340,6 @@ mod tests {
             HessianPattern::build(&coupled, &x, &map.full_to_free, 12)
         );
     }
-}
-
-#[cfg(test)]
-mod split_tests {
-    use super::*;
-    use crate::energy::{EnergySet, Spring, Springs};
-    use crate::model::DofMap;
 
     /// A ring of `nodes` nodes with springs to the next and the one after (`2 × nodes`
     /// springs, 21 entries each), as two terms of a sum split after `first` springs; `extra`

@@ -3,7 +3,7 @@
 use super::assembly::HessianPattern;
 use super::krylov;
 use super::line_search::{self, Accepted};
-use super::linear::SparseCholesky;
+use super::linear::{Parallelism, SparseCholesky};
 use super::negative_curvature::{escape_length, SaddleCheck};
 use super::{
     Criterion, HessianMode, HessianStrategy, IncrementalPotential, IterationRecord, Modification,
@@ -222,7 +222,7 @@ impl NewtonCache {
         stats: &mut StepStats,
     ) -> Result<(), String> {
         let t = Instant::now();
-        let analyse = self.assemble_values(ip, y, mode, settings.parallelism.threads());
+        let analyse = self.assemble_values(ip, y, mode, settings.parallelism);
         stats.timings.assembly += t.elapsed();
         let Some(pattern) = analyse else {
             return Ok(());
@@ -248,13 +248,15 @@ impl NewtonCache {
 
     /// Writes the values of `H(y)`; returns a new pattern when the old one no longer fits (the
     /// caller analyses it).
-    /// `threads`: what the assembly may use ([`HessianPattern::threads`]).
+    /// `parallelism`: the threads a new pattern's assemblies may use
+    /// ([`HessianPattern::threads`]; counted only then — counting the cores reads the cgroup
+    /// files, ~50 µs, no cost for every assembly).
     fn assemble_values(
         &mut self,
         ip: &IncrementalPotential,
         y: &[f64],
         mode: HessianMode,
-        threads: usize,
+        parallelism: Parallelism,
     ) -> Option<HessianPattern> {
         let map = ip.dof_map();
         let energy = ip.energy();
@@ -281,7 +283,7 @@ impl NewtonCache {
         let (mut pattern, new) = ip.with_full(y, |x| {
             HessianPattern::refit(self.pattern.as_ref(), energy, x, &map.full_to_free, n)
         });
-        pattern.threads = threads;
+        pattern.threads = parallelism.threads();
         ip.with_full(y, |x| {
             pattern.assemble(
                 energy,
