@@ -2,9 +2,9 @@
 //! variables, carried through `+ − × ÷ √`.
 //!
 //! The contact distances (point–triangle, edge–edge, with the edge–edge mollifier) are rational
-//! functions of twelve coordinates; written once with `Jet<12>` their gradients and Hessians are
-//! exact by construction, the chain rule applied by the arithmetic itself:
-//! `(ab)'' = a''b + 2 a'b'ᵀ (symmetrised) + a b''`, `(1/a)'' = 2 a'a'ᵀ/a³ − a''/a²`,
+//! functions of up to twelve coordinates; written once over [`Real`], with a `Jet` their
+//! gradients and Hessians are exact by construction, the chain rule applied by the arithmetic
+//! itself: `(ab)'' = a''b + 2 a'b'ᵀ (symmetrised) + a b''`, `(1/a)'' = 2 a'a'ᵀ/a³ − a''/a²`,
 //! `(√a)'' = a''/(2√a) − a'a'ᵀ/(4 a^{3/2})`. Each product costs `O(N²)`: cheap next to a sparse
 //! factorisation, and only pairs within the barrier's range are differentiated.
 
@@ -88,11 +88,14 @@ impl<const N: usize> Neg for Jet<N> {
 impl<const N: usize> Mul for Jet<N> {
     type Output = Self;
     fn mul(self, o: Self) -> Self {
-        let cross = self.g * o.g.transpose();
+        // One pass over the entries: `a'' b + a b'' + a'b'ᵀ + b'a'ᵀ`.
+        let h = SMatrix::from_fn(|i, j| {
+            self.h[(i, j)] * o.v + o.h[(i, j)] * self.v + self.g[i] * o.g[j] + o.g[i] * self.g[j]
+        });
         Self {
             v: self.v * o.v,
             g: self.g * o.v + o.g * self.v,
-            h: self.h * o.v + o.h * self.v + cross + cross.transpose(),
+            h,
         }
     }
 }

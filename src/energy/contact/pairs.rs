@@ -135,15 +135,52 @@ impl Formula {
         (live, n)
     }
 
-    /// The squared distance as a jet in the `N = 3 × live` coordinates of the live points.
-    fn squared<const N: usize>(&self, x: &[P; 4], centre: &P, live: &[usize]) -> Jet<N> {
+    /// The point the formula's differences are taken from, where every argument is a point of
+    /// the pair (`None` against a sphere, whose centre does not move): `t₀` of a point–plane,
+    /// `a` of a point–line, `q` of a point–point, `a₀` of a line–line — so the differences the
+    /// formula forms are the same numbers either way.
+    fn base(&self) -> Option<usize> {
+        let args = self.args();
+        if args.contains(&Arg::Centre) {
+            return None;
+        }
+        match (self, args) {
+            (Formula::LineLine(_), [Arg::Point(k), ..]) => Some(*k),
+            (_, [_, Arg::Point(k), ..]) => Some(*k),
+            _ => None,
+        }
+    }
+
+    /// The squared distance as a jet in the `N = 3 × vars` coordinates of the points `vars`,
+    /// each taken relative to `base` where there is one (the formula is invariant under a
+    /// common translation, so it sees `base` at the origin, a constant).
+    fn squared<const N: usize>(
+        &self,
+        x: &[P; 4],
+        centre: &P,
+        vars: &[usize],
+        base: Option<usize>,
+    ) -> Jet<N> {
+        let origin = base.map_or([0.0; 3], |b| x[b]);
         let point = |a: Arg| -> Vec3<Jet<N>> {
             match a {
+                Arg::Point(k) if Some(k) == base => Vec3([Jet::constant(0.0); 3]),
                 Arg::Point(k) => {
-                    let slot = live.iter().position(|&l| l == k).unwrap_or(0);
-                    Vec3([0, 1, 2].map(|c| Jet::variable(x[k][c], 3 * slot + c)))
+                    let slot = vars.iter().position(|&l| l == k).unwrap_or(0);
+                    // Filled in place: built through `[T; 3]::map` the three jets were copied
+                    // twice each, a visible share of a contact assembly.
+                    let mut p = Vec3([Jet::constant(0.0); 3]);
+                    for (c, j) in p.0.iter_mut().enumerate() {
+                        j.v = x[k][c] - origin[c];
+                        j.g[3 * slot + c] = 1.0;
+                    }
+                    p
                 }
-                Arg::Centre => Vec3(centre.map(Jet::constant)),
+                Arg::Centre => Vec3([
+                    Jet::constant(centre[0]),
+                    Jet::constant(centre[1]),
+                    Jet::constant(centre[2]),
+                ]),
             }
         };
         match *self {
@@ -193,10 +230,16 @@ fn formula(kind: Kind, x: &[P; 4]) -> Formula {
 }
 
 /// The barrier `b(√d² − r)` of the squared distance `d2` in the coordinates of the points
-/// `live`, spread onto the pair's twelve; `None` where it vanishes or is not finite.
+/// `vars` relative to `base`, spread onto the pair's twelve; `None` where it vanishes or is
+/// not finite.
+///
+/// With `u_k = x_{vars[k]} − x_base` the map from the pair's coordinates is linear, so the
+/// chain rule has no second-order term: `∂/∂x_{vars[k]} = ∂/∂u_k`, `∂/∂x_base = −Σ_k ∂/∂u_k`,
+/// and the Hessian's blocks are those of `u` with the same signs on both sides.
 fn barrier_jet<const N: usize>(
     d2: Jet<N>,
-    live: &[usize],
+    vars: &[usize],
+    base: Option<usize>,
     radius: f64,
     dhat: f64,
     kappa: f64,
@@ -210,13 +253,26 @@ fn barrier_jet<const N: usize>(
         return None;
     }
     let e = d.map(b, db, ddb);
-    // Coordinate `i` of the jet is coordinate `at[i]` of the pair.
-    let at: [usize; N] = std::array::from_fn(|i| 3 * live[i / 3] + i % 3);
+    // Coordinate `i` of the jet is coordinate `at[i]` of the pair, and enters the base's
+    // coordinate `from[i]` with the opposite sign.
+    let at: [usize; N] = std::array::from_fn(|i| 3 * vars[i / 3] + i % 3);
+    let from: Option<[usize; N]> = base.map(|b| std::array::from_fn(|i| 3 * b + i % 3));
     let mut out = Jet::<12>::constant(e.v);
     for i in 0..N {
         out.g[at[i]] = e.g[i];
         for j in 0..N {
             out.h[(at[i], at[j])] = e.h[(i, j)];
+        }
+    }
+    if let Some(from) = from {
+        for i in 0..N {
+            out.g[from[i]] -= e.g[i];
+            for j in 0..N {
+                let v = e.h[(i, j)];
+                out.h[(from[i], at[j])] -= v;
+                out.h[(at[i], from[j])] -= v;
+                out.h[(from[i], from[j])] += v;
+            }
         }
     }
     Some(out)
@@ -225,9 +281,10 @@ fn barrier_jet<const N: usize>(
 /// The pair's energy with its gradient and Hessian in the twelve coordinates of `x` (the
 /// entries of unused vertices zero), or `None` beyond `d̂`.
 ///
-/// Differentiated in the coordinates of the points the distance's features move only — a
-/// vertex against a sphere in 3, a point against a face in 12 — and spread onto the twelve:
-/// a jet's products cost the square of its dimension.
+/// Differentiated in the coordinates of the points the distance's features move only, and
+/// between two mesh primitives relative to one of them (the distance does not change under a
+/// common translation) — a vertex against a sphere in 3, a point against a face in 9 — then
+/// spread onto the twelve: a jet's products cost the square of its dimension.
 pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Option<Jet<12>> {
     // Most candidates are out of range: the plain distance decides before any jet is formed.
     let d = distance(kind, x);
@@ -242,12 +299,42 @@ pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Opti
     };
     let f = formula(kind, x);
     let (live, n) = f.live();
-    let live = &live[..n];
-    let e = match n {
-        1 => barrier_jet(f.squared::<3>(x, &centre, live), live, radius, dhat, kappa),
-        2 => barrier_jet(f.squared::<6>(x, &centre, live), live, radius, dhat, kappa),
-        3 => barrier_jet(f.squared::<9>(x, &centre, live), live, radius, dhat, kappa),
-        _ => barrier_jet(f.squared::<12>(x, &centre, live), live, radius, dhat, kappa),
+    let base = f.base();
+    // The variables: the live points but the base, at most three.
+    let mut vars = [0; 4];
+    let mut m = 0;
+    for &k in &live[..n] {
+        if Some(k) != base {
+            vars[m] = k;
+            m += 1;
+        }
+    }
+    let vars = &vars[..m];
+    let e = match m {
+        1 => barrier_jet(
+            f.squared::<3>(x, &centre, vars, base),
+            vars,
+            base,
+            radius,
+            dhat,
+            kappa,
+        ),
+        2 => barrier_jet(
+            f.squared::<6>(x, &centre, vars, base),
+            vars,
+            base,
+            radius,
+            dhat,
+            kappa,
+        ),
+        _ => barrier_jet(
+            f.squared::<9>(x, &centre, vars, base),
+            vars,
+            base,
+            radius,
+            dhat,
+            kappa,
+        ),
     }?;
     match kind {
         Kind::EdgeEdge { eps } => {
@@ -382,8 +469,9 @@ mod tests {
         check(kind, &x, dhat, 1e-5);
     }
 
-    /// Each pair differentiated in its features' coordinates only, spread onto the twelve,
-    /// against the same formula differentiated in all twelve: equal to round-off in every
+    /// Each pair differentiated in its features' coordinates only (relative to a base point
+    /// between mesh primitives), spread onto the twelve, against the same formula
+    /// differentiated in all twelve absolute coordinates: equal to round-off in every
     /// feature region of every kind (point–triangle: face, edge, vertex; edge–edge: lines,
     /// endpoint–edge, endpoints; segment and triangle against a sphere: interior, edge,
     /// vertex). Red if a coordinate lands in the wrong slot or a live point is missed.
@@ -454,8 +542,15 @@ mod tests {
                     }
                     _ => ([0.0; 3], 0.0),
                 };
-                let mut full =
-                    barrier_jet(f.squared::<12>(&x, &c, &all), &all, r, dhat, kappa).unwrap();
+                let mut full = barrier_jet(
+                    f.squared::<12>(&x, &c, &all, None),
+                    &all,
+                    None,
+                    r,
+                    dhat,
+                    kappa,
+                )
+                .unwrap();
                 if let Kind::EdgeEdge { eps } = kind {
                     let cross = edge_cross_squared(&all.map(|k| Vec3::point(&x, k)));
                     let (m, dm, ddm) = mollifier(cross.v, eps);
