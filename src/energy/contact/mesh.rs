@@ -68,6 +68,14 @@ pub(crate) struct PairId {
     pub b: u32,
 }
 
+/// How far ahead of the barrier's range, in `d̂`, a changing Hessian pattern takes in the
+/// pairs against colliders: the pattern then changes once as the cloth nears a collider rather
+/// than at every pair's arrival (each change costs a recording pass, a search per entry and the
+/// values again). Measured 2026-12-24 on `cloth-sphere` and `shell-sphere` at 48: 3 d̂ took the
+/// changes from 249 to 76 and 148 to 79 in 60 steps and the assembly time down by a fifth;
+/// 10 d̂ took the changes to 60 and 76 but the zero blocks cost more than they saved.
+const PATTERN_AHEAD: f64 = 3.0;
+
 const PT: u8 = 0;
 const EE: u8 = 1;
 const EDGE_SPHERE: u8 = 2;
@@ -1075,7 +1083,7 @@ impl MeshContact {
         // 38 GB allocation and an abort).
         let mut keys: Vec<(PairId, u32)> = Vec::new();
         let mut blocks: Vec<SMatrix<f64, 12, 12>> = Vec::new();
-        for id in candidates {
+        for &id in &candidates {
             let kind = self.kind(&id);
             if let Some(j) = pairs::derivatives(kind, &self.points(x, &id), dhat, kappa) {
                 keys.push((id, blocks.len() as u32));
@@ -1096,6 +1104,16 @@ impl MeshContact {
                 .collect();
             if !new.is_empty() {
                 p.extend(new);
+                // The pattern changes anyway: take in the candidates within PATTERN_AHEAD d̂
+                // that couple no nodes the cloth's own terms do not (a collider's pairs: one
+                // cloth primitive each), so that their arrival is no change (their blocks are
+                // zero until then, which changes no value). Self-contact pairs would add
+                // structure, hence fill, for contacts that may never come.
+                p.extend(candidates.iter().filter(|id| {
+                    !self.self_pair(id)
+                        && pairs::distance(self.kind(id), &self.points(x, id))
+                            < PATTERN_AHEAD * dhat
+                }));
                 p.sort_unstable();
                 p.dedup();
             }
@@ -1137,6 +1155,17 @@ impl MeshContact {
                     }
                 }
             }
+        }
+    }
+
+    /// Whether both primitives of the pair move cloth nodes (a self-contact pair, which couples
+    /// nodes no cloth term couples).
+    fn self_pair(&self, id: &PairId) -> bool {
+        let cloth = |v: &[u32]| v.iter().any(|&v| (v as usize) < self.nodes);
+        match id.kind {
+            PT => cloth(&id.v[..1]) && cloth(&id.v[1..]),
+            EE => cloth(&id.v[..2]) && cloth(&id.v[2..]),
+            _ => false,
         }
     }
 
@@ -1441,5 +1470,80 @@ fn barycentric(p: &P, a: &P, b: &P, c: &P) -> [f64; 3] {
             let w = (d00 * d21 - d01 * d20) / den;
             [1.0 - v - w, v, w]
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three small horizontal triangles over the top of a unit sphere, `gaps` d̂ above it.
+    fn over_sphere(gaps: [f64; 3], dhat: f64) -> (MeshContact, Vec<f64>) {
+        let triangles = [[0, 1, 2], [3, 4, 5], [6, 7, 8]];
+        let mut x = Vec::new();
+        for (t, gap) in gaps.iter().enumerate() {
+            let x0 = 0.016 * t as f64;
+            for corner in [[0.0, 0.0], [0.004, 0.0], [0.0, 0.004]] {
+                x.extend([x0 + corner[0], 1.0 + gap * dhat, corner[1]]);
+            }
+        }
+        let mut mesh = MeshContact::new(9, Surface::new(&triangles, &x), true, 0.0);
+        mesh.add_sphere(0, [0.0; 3], 1.0);
+        (mesh, x)
+    }
+
+    fn pushed(mesh: &MeshContact, x: &[f64], dhat: f64) -> usize {
+        let full_to_free: Vec<u32> = (0..x.len() as u32).collect();
+        let (mut rows, mut cols) = (Vec::new(), Vec::new());
+        let mut sink = HessianTriplets::pattern(&full_to_free, &mut rows, &mut cols);
+        let smoothing = Smoothing { epsilon: 1e-5 };
+        mesh.add_hessian(x, None, dhat, 1.0, &smoothing, &mut sink);
+        rows.len()
+    }
+
+    /// When a pair enters the barrier's range, the pattern takes in the collider pairs within
+    /// `PATTERN_AHEAD` d̂ as well, so the triangle at 2 d̂ coming within range later pushes the
+    /// same sequence (no new pattern), while the one at 6 d̂ is not taken in. Red without the
+    /// look-ahead (the second call's pattern grows) or with it unbounded (the far triangle's
+    /// pairs in the pattern).
+    #[test]
+    fn a_changed_pattern_takes_in_the_collider_pairs_about_to_arrive() {
+        let dhat = 0.01;
+        let (mesh, x) = over_sphere([0.5, 2.0, 6.0], dhat);
+        // The line search's segment lists all three triangles as candidates against the
+        // sphere, and the first two against each other (they move 2 d̂ closer).
+        let down: Vec<f64> = (0..x.len())
+            .map(|i| match i % 3 {
+                1 => -(8.0 + 2.0 * (i / 9) as f64) * dhat,
+                _ => 0.0,
+            })
+            .collect();
+        mesh.max_step_fraction(&x, &down, dhat);
+        let first = pushed(&mesh, &x, dhat);
+        let pattern = mesh.lock_pattern().clone();
+        let faces: Vec<u32> = pattern
+            .iter()
+            .filter(|id| id.kind == FACE_SPHERE)
+            .map(|id| id.v[0] / 3)
+            .collect();
+        assert_eq!(
+            faces,
+            [0, 1],
+            "the pattern's face–sphere pairs, by triangle"
+        );
+        // The two triangles' own pairs (1.9 d̂ apart) stay out: they would add structure.
+        assert!(pattern.iter().all(|id| !mesh.self_pair(id)));
+        assert!(mesh
+            .candidates_at(&x, dhat)
+            .iter()
+            .any(|id| mesh.self_pair(id)));
+        // The second triangle comes within range: the pattern and its pushes stay.
+        let mut nearer = x.clone();
+        for v in 3..6 {
+            nearer[3 * v + 1] = 1.0 + 0.5 * dhat;
+        }
+        let second = pushed(&mesh, &nearer, dhat);
+        assert_eq!(*mesh.lock_pattern(), pattern);
+        assert_eq!(second, first);
     }
 }
