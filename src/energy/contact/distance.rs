@@ -16,7 +16,7 @@
 //! mollifier `m(c)` of `c = ‖(a₁ − a₀) × (b₁ − b₀)‖²`, which takes it smoothly to zero there
 //! (the endpoints' point–triangle pairs carry that contact instead).
 
-use super::jet::{Real, Vec3};
+use super::jet::{Jet, Real, Vec3};
 
 /// The features realising a point–triangle distance (indices into `[p, t₀, t₁, t₂]`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -152,6 +152,71 @@ pub(crate) fn line_line<T: Real>(a0: &Vec3<T>, a1: &Vec3<T>, b0: &Vec3<T>, b1: &
     let n = a1.sub(a0).cross(&b1.sub(b0));
     let h = b0.sub(a0).dot(&n);
     h * h / n.norm_squared()
+}
+
+/// `f = (w·n)² / ‖n‖²`, `n = u₁ × u₂` — the point–plane formula with `w = p − t₀`,
+/// `uₖ = tₖ − t₀`, and the line–line one with `w = b₀ − a₀`, `u₁ = a₁ − a₀`, `u₂ = b₁ − b₀` —
+/// with its gradient and Hessian in `y = (w, u₁, u₂)`, in closed form (a few outer products
+/// instead of a dozen products of nine-variable jets).
+///
+/// With `h = w·n` (a triple product, so `∇h = (n, u₂ × w, w × u₁)` and `∇²h` has the blocks
+/// `∂²h/∂w∂u₁ = [u₂]×ᵀ`, `∂²h/∂w∂u₂ = [u₁]×`, `∂²h/∂u₁∂u₂ = [w]×ᵀ`, `[v]×` the cross-product
+/// matrix) and `q = ‖n‖² = ‖u₁‖²‖u₂‖² − (u₁·u₂)²`:
+///
+/// $$ \nabla f = \tfrac{2h}{q}\nabla h - \tfrac{h^2}{q^2}\nabla q, \qquad
+///    \nabla^2 f = \tfrac{2}{q}\nabla h\nabla h^\top + \tfrac{2h}{q}\nabla^2 h
+///    - \tfrac{2h}{q^2}(\nabla h\nabla q^\top + \nabla q\nabla h^\top)
+///    + \tfrac{2h^2}{q^3}\nabla q\nabla q^\top - \tfrac{h^2}{q^2}\nabla^2 q. $$
+pub(crate) fn plane_squared_jet(w: &P, u1: &P, u2: &P) -> Jet<9> {
+    use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+    let (w, a, b) = (Vector3::from(*w), Vector3::from(*u1), Vector3::from(*u2));
+    let n = a.cross(&b);
+    let h = w.dot(&n);
+    let (aa, bb, ab) = (a.dot(&a), b.dot(&b), a.dot(&b));
+    let q = n.dot(&n);
+    let mut gh = SVector::<f64, 9>::zeros();
+    gh.fixed_rows_mut::<3>(0).copy_from(&n);
+    gh.fixed_rows_mut::<3>(3).copy_from(&b.cross(&w));
+    gh.fixed_rows_mut::<3>(6).copy_from(&w.cross(&a));
+    let mut gq = SVector::<f64, 9>::zeros();
+    gq.fixed_rows_mut::<3>(3)
+        .copy_from(&((a * bb - b * ab) * 2.0));
+    gq.fixed_rows_mut::<3>(6)
+        .copy_from(&((b * aa - a * ab) * 2.0));
+    // ∇²h: the off-diagonal blocks of the triple product.
+    let mut hh = SMatrix::<f64, 9, 9>::zeros();
+    let (wu1, wu2, u1u2) = (
+        b.cross_matrix().transpose(),
+        a.cross_matrix(),
+        w.cross_matrix().transpose(),
+    );
+    for (i, j, m) in [(0, 3, wu1), (0, 6, wu2), (3, 6, u1u2)] {
+        hh.fixed_view_mut::<3, 3>(i, j).copy_from(&m);
+        hh.fixed_view_mut::<3, 3>(j, i).copy_from(&m.transpose());
+    }
+    // ∇²q: blocks in (u₁, u₂) only.
+    let eye = Matrix3::<f64>::identity();
+    let mut hq = SMatrix::<f64, 9, 9>::zeros();
+    let qab = a * b.transpose() * 4.0 - b * a.transpose() * 2.0 - eye * (2.0 * ab);
+    hq.fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&(eye * (2.0 * bb) - b * b.transpose() * 2.0));
+    hq.fixed_view_mut::<3, 3>(6, 6)
+        .copy_from(&(eye * (2.0 * aa) - a * a.transpose() * 2.0));
+    hq.fixed_view_mut::<3, 3>(3, 6).copy_from(&qab);
+    hq.fixed_view_mut::<3, 3>(6, 3).copy_from(&qab.transpose());
+    let (r, r2) = (h / q, h * h / (q * q));
+    let g = gh * (2.0 * r) - gq * r2;
+    let hess = SMatrix::<f64, 9, 9>::from_fn(|i, j| {
+        (2.0 / q) * gh[i] * gh[j] + 2.0 * r * hh[(i, j)]
+            - (2.0 * r / q) * (gh[i] * gq[j] + gq[i] * gh[j])
+            + (2.0 * r2 / q) * gq[i] * gq[j]
+            - r2 * hq[(i, j)]
+    });
+    Jet {
+        v: h * r,
+        g,
+        h: hess,
+    }
 }
 
 /// The squared point–triangle distance of `x = [p, t₀, t₁, t₂]` for the features `kind`.

@@ -10,8 +10,9 @@
 //!
 //! `ε× = 1e-3 ‖ā₁ − ā₀‖² ‖b̄₁ − b̄₀‖²` from the rest lengths, which takes the energy of nearly
 //! parallel edges smoothly to zero so that it stays `C¹` where the line–line formula is
-//! singular. Derivatives come from [`Jet`] arithmetic on the distance formulas, so they are
-//! exact within a feature region.
+//! singular. Derivatives come from [`Jet`] arithmetic on the distance formulas — the two plane
+//! formulas (point–plane, line–line) in closed form, [`distance::plane_squared_jet`] — so they
+//! are exact within a feature region.
 
 use super::distance::{
     self, classify_edge_edge, classify_point_triangle, edge_cross_squared, EdgeEdge, PointTriangle,
@@ -229,17 +230,17 @@ fn formula(kind: Kind, x: &[P; 4]) -> Formula {
     }
 }
 
-/// The barrier `b(√d² − r)` of the squared distance `d2` in the coordinates of the points
-/// `vars` relative to `base`, spread onto the pair's twelve; `None` where it vanishes or is
-/// not finite.
+/// The barrier `b(√d² − r)` of the squared distance `d2`, spread onto the pair's twelve
+/// coordinates; `None` where it vanishes or is not finite.
 ///
-/// With `u_k = x_{vars[k]} − x_base` the map from the pair's coordinates is linear, so the
-/// chain rule has no second-order term: `∂/∂x_{vars[k]} = ∂/∂u_k`, `∂/∂x_base = −Σ_k ∂/∂u_k`,
-/// and the Hessian's blocks are those of `u` with the same signs on both sides.
+/// The jet's variables come in threes, block `k` the difference `x_p − x_m` of the pair's
+/// points `blocks[k] = (p, m)` (`None` for a fixed point: the origin or a sphere's centre).
+/// That map is linear, so the chain rule has no second-order term: each coordinate of the
+/// jet enters `p`'s with its sign and `m`'s with the opposite one, in the gradient and on both
+/// sides of the Hessian.
 fn barrier_jet<const N: usize>(
     d2: Jet<N>,
-    vars: &[usize],
-    base: Option<usize>,
+    blocks: &[(Option<usize>, Option<usize>)],
     radius: f64,
     dhat: f64,
     kappa: f64,
@@ -253,25 +254,22 @@ fn barrier_jet<const N: usize>(
         return None;
     }
     let e = d.map(b, db, ddb);
-    // Coordinate `i` of the jet is coordinate `at[i]` of the pair, and enters the base's
-    // coordinate `from[i]` with the opposite sign.
-    let at: [usize; N] = std::array::from_fn(|i| 3 * vars[i / 3] + i % 3);
-    let from: Option<[usize; N]> = base.map(|b| std::array::from_fn(|i| 3 * b + i % 3));
+    // The pair coordinates of the jet's coordinate `i`, with their signs.
+    let images: [[Option<(usize, f64)>; 2]; N] = std::array::from_fn(|i| {
+        let (p, m) = blocks[i / 3];
+        [
+            p.map(|p| (3 * p + i % 3, 1.0)),
+            m.map(|m| (3 * m + i % 3, -1.0)),
+        ]
+    });
     let mut out = Jet::<12>::constant(e.v);
-    for i in 0..N {
-        out.g[at[i]] = e.g[i];
-        for j in 0..N {
-            out.h[(at[i], at[j])] = e.h[(i, j)];
-        }
-    }
-    if let Some(from) = from {
-        for i in 0..N {
-            out.g[from[i]] -= e.g[i];
-            for j in 0..N {
-                let v = e.h[(i, j)];
-                out.h[(from[i], at[j])] -= v;
-                out.h[(at[i], from[j])] -= v;
-                out.h[(from[i], from[j])] += v;
+    for (i, from) in images.iter().enumerate() {
+        for &(a, sa) in from.iter().flatten() {
+            out.g[a] += sa * e.g[i];
+            for (j, to) in images.iter().enumerate() {
+                for &(b, sb) in to.iter().flatten() {
+                    out.h[(a, b)] += sa * sb * e.h[(i, j)];
+                }
             }
         }
     }
@@ -283,8 +281,10 @@ fn barrier_jet<const N: usize>(
 ///
 /// Differentiated in the coordinates of the points the distance's features move only, and
 /// between two mesh primitives relative to one of them (the distance does not change under a
-/// common translation) — a vertex against a sphere in 3, a point against a face in 9 — then
-/// spread onto the twelve: a jet's products cost the square of its dimension.
+/// common translation) — a vertex against a sphere in 3, a point against an edge in 6 — then
+/// spread onto the twelve: a jet's products cost the square of its dimension. The plane
+/// formulas (a point against a face, two lines, a sphere against a face) are differentiated
+/// in closed form in the three differences they are made of.
 pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Option<Jet<12>> {
     // Most candidates are out of range: the plain distance decides before any jet is formed.
     let d = distance(kind, x);
@@ -298,43 +298,72 @@ pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Opti
         _ => ([0.0; 3], 0.0),
     };
     let f = formula(kind, x);
-    let (live, n) = f.live();
-    let base = f.base();
-    // The variables: the live points but the base, at most three.
-    let mut vars = [0; 4];
-    let mut m = 0;
-    for &k in &live[..n] {
-        if Some(k) != base {
-            vars[m] = k;
-            m += 1;
+    let value = |a: Arg| match a {
+        Arg::Point(k) => x[k],
+        Arg::Centre => centre,
+    };
+    let moving = |a: Arg| match a {
+        Arg::Point(k) => Some(k),
+        Arg::Centre => None,
+    };
+    let sub = |p: &P, q: &P| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+    // The plane formulas between mesh primitives in closed form, in (w, u₁, u₂). Against a
+    // sphere the jets stay: there `w` reaches the centre, ~12 edge lengths away on the
+    // spheres measured, and over ten drop heights of `cloth-sphere` the closed form's rounding
+    // gave three steps of 167–181 iterations where the jets gave none longer than 88.
+    let plane = match f {
+        Formula::PointPlane([p @ Arg::Point(_), t0, t1, t2]) => Some([(p, t0), (t1, t0), (t2, t0)]),
+        Formula::LineLine([a0, a1, b0, b1]) => Some([(b0, a0), (a1, a0), (b1, b0)]),
+        _ => None,
+    };
+    let e = if let Some(y) = plane {
+        let [w, u1, u2] = y.map(|(p, m)| sub(&value(p), &value(m)));
+        let blocks = y.map(|(p, m)| (moving(p), moving(m)));
+        barrier_jet(
+            distance::plane_squared_jet(&w, &u1, &u2),
+            &blocks,
+            radius,
+            dhat,
+            kappa,
+        )
+    } else {
+        let (live, n) = f.live();
+        let base = f.base();
+        // The variables: the live points but the base, at most two here.
+        let mut blocks = [(None, None); 3];
+        let mut vars = [0; 4];
+        let mut m = 0;
+        for &k in &live[..n] {
+            if Some(k) != base {
+                vars[m] = k;
+                blocks[m] = (Some(k), base);
+                m += 1;
+            }
         }
-    }
-    let vars = &vars[..m];
-    let e = match m {
-        1 => barrier_jet(
-            f.squared::<3>(x, &centre, vars, base),
-            vars,
-            base,
-            radius,
-            dhat,
-            kappa,
-        ),
-        2 => barrier_jet(
-            f.squared::<6>(x, &centre, vars, base),
-            vars,
-            base,
-            radius,
-            dhat,
-            kappa,
-        ),
-        _ => barrier_jet(
-            f.squared::<9>(x, &centre, vars, base),
-            vars,
-            base,
-            radius,
-            dhat,
-            kappa,
-        ),
+        let (vars, blocks) = (&vars[..m], &blocks[..m]);
+        match m {
+            1 => barrier_jet(
+                f.squared::<3>(x, &centre, vars, base),
+                blocks,
+                radius,
+                dhat,
+                kappa,
+            ),
+            2 => barrier_jet(
+                f.squared::<6>(x, &centre, vars, base),
+                blocks,
+                radius,
+                dhat,
+                kappa,
+            ),
+            _ => barrier_jet(
+                f.squared::<9>(x, &centre, vars, base),
+                blocks,
+                radius,
+                dhat,
+                kappa,
+            ),
+        }
     }?;
     match kind {
         Kind::EdgeEdge { eps } => {
@@ -544,8 +573,7 @@ mod tests {
                 };
                 let mut full = barrier_jet(
                     f.squared::<12>(&x, &c, &all, None),
-                    &all,
-                    None,
+                    &all.map(|k| (Some(k), None)),
                     r,
                     dhat,
                     kappa,
