@@ -71,9 +71,9 @@ pub(crate) struct PairId {
 /// How far ahead of the barrier's range, in `d̂`, a changing Hessian pattern takes in the
 /// pairs against colliders: the pattern then changes once as the cloth nears a collider rather
 /// than at every pair's arrival (each change costs a recording pass, a search per entry and the
-/// values again). Measured 2026-12-24 on `cloth-sphere` and `shell-sphere` at 48: 3 d̂ took the
-/// changes from 249 to 76 and 148 to 79 in 60 steps and the assembly time down by a fifth;
-/// 10 d̂ took the changes to 60 and 76 but the zero blocks cost more than they saved.
+/// values again). Chosen by measurement (README, *Collider pairs taken into the Hessian's
+/// pattern ahead of their arrival*): a wider margin saves few more changes and pays for its
+/// zero blocks in every assembly.
 const PATTERN_AHEAD: f64 = 3.0;
 
 const PT: u8 = 0;
@@ -1158,8 +1158,8 @@ impl MeshContact {
         }
     }
 
-    /// Whether both primitives of the pair move cloth nodes (a self-contact pair, which couples
-    /// nodes no cloth term couples).
+    /// Whether both primitives of the pair move cloth nodes (a self-contact pair, which may
+    /// couple nodes no cloth term couples).
     fn self_pair(&self, id: &PairId) -> bool {
         let cloth = |v: &[u32]| v.iter().any(|&v| (v as usize) < self.nodes);
         match id.kind {

@@ -10,9 +10,9 @@
 //!
 //! `ε× = 1e-3 ‖ā₁ − ā₀‖² ‖b̄₁ − b̄₀‖²` from the rest lengths, which takes the energy of nearly
 //! parallel edges smoothly to zero so that it stays `C¹` where the line–line formula is
-//! singular. Derivatives come from [`Jet`] arithmetic on the distance formulas — the two plane
-//! formulas (point–plane, line–line) in closed form, [`distance::plane_squared_jet`] — so they
-//! are exact within a feature region.
+//! singular. Derivatives come from [`Jet`] arithmetic on the distance formulas — between mesh
+//! primitives the two plane formulas (point–plane, line–line) in closed form,
+//! [`distance::plane_squared_jet`] — so they are exact within a feature region.
 
 use super::distance::{
     self, classify_edge_edge, classify_point_triangle, edge_cross_squared, EdgeEdge, PointTriangle,
@@ -137,9 +137,9 @@ impl Formula {
     }
 
     /// The point the formula's differences are taken from, where every argument is a point of
-    /// the pair (`None` against a sphere, whose centre does not move): `t₀` of a point–plane,
-    /// `a` of a point–line, `q` of a point–point, `a₀` of a line–line — so the differences the
-    /// formula forms are the same numbers either way.
+    /// the pair (`None` against a sphere, whose centre does not move): `a` of a point–line, `q`
+    /// of a point–point (`t₀` of a point–plane, `a₀` of a line–line, where those go through
+    /// jets at all) — so the differences the formula forms are the same numbers either way.
     fn base(&self) -> Option<usize> {
         let args = self.args();
         if args.contains(&Arg::Centre) {
@@ -283,8 +283,9 @@ fn barrier_jet<const N: usize>(
 /// between two mesh primitives relative to one of them (the distance does not change under a
 /// common translation) — a vertex against a sphere in 3, a point against an edge in 6 — then
 /// spread onto the twelve: a jet's products cost the square of its dimension. The plane
-/// formulas (a point against a face, two lines, a sphere against a face) are differentiated
-/// in closed form in the three differences they are made of.
+/// formulas between mesh primitives (a point against a face, two lines) are differentiated in
+/// closed form in the three differences they are made of; a face against a sphere keeps its
+/// jet of nine.
 pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Option<Jet<12>> {
     // Most candidates are out of range: the plain distance decides before any jet is formed.
     let d = distance(kind, x);
@@ -308,9 +309,9 @@ pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Opti
     };
     let sub = |p: &P, q: &P| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
     // The plane formulas between mesh primitives in closed form, in (w, u₁, u₂). Against a
-    // sphere the jets stay: there `w` reaches the centre, ~12 edge lengths away on the
-    // spheres measured, and over ten drop heights of `cloth-sphere` the closed form's rounding
-    // gave three steps of 167–181 iterations where the jets gave none longer than 88.
+    // sphere the jets stay (there `w` reaches the centre, many edge lengths away): with the
+    // closed form, drops of `cloth-sphere` from several heights took much longer steps
+    // (README, *The plane formulas in closed form*).
     let plane = match f {
         Formula::PointPlane([p @ Arg::Point(_), t0, t1, t2]) => Some([(p, t0), (t1, t0), (t2, t0)]),
         Formula::LineLine([a0, a1, b0, b1]) => Some([(b0, a0), (a1, a0), (b1, b0)]),
@@ -329,7 +330,7 @@ pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Opti
     } else {
         let (live, n) = f.live();
         let base = f.base();
-        // The variables: the live points but the base, at most two here.
+        // The variables: the live points but the base (three for a face against a sphere).
         let mut blocks = [(None, None); 3];
         let mut vars = [0; 4];
         let mut m = 0;
