@@ -137,17 +137,17 @@ impl Formula {
     }
 
     /// The point the formula's differences are taken from, where every argument is a point of
-    /// the pair (`None` against a sphere, whose centre does not move): `a` of a point–line, `q`
-    /// of a point–point (`t₀` of a point–plane, `a₀` of a line–line, where those go through
-    /// jets at all) — so the differences the formula forms are the same numbers either way.
+    /// the pair (`None` against a sphere, whose centre does not move): the second argument —
+    /// `a` of a point–line, `q` of a point–point, the point the formula subtracts — so the
+    /// differences it forms are the same numbers either way. (The plane formulas between mesh
+    /// primitives take the closed form instead.)
     fn base(&self) -> Option<usize> {
         let args = self.args();
         if args.contains(&Arg::Centre) {
             return None;
         }
-        match (self, args) {
-            (Formula::LineLine(_), [Arg::Point(k), ..]) => Some(*k),
-            (_, [_, Arg::Point(k), ..]) => Some(*k),
+        match args {
+            [_, Arg::Point(k), ..] => Some(*k),
             _ => None,
         }
     }
