@@ -8,8 +8,10 @@
 //!
 //!     cargo run --release --example newton_trace -- [SCENE [RESOLUTION [STEPS [HESSIAN]]]]
 //!
-//! `SCENE` is a built-in name or a scene file (default `bench-cloth`), `RESOLUTION` its cloth
-//! resolution (default the scene's), `STEPS` a comma-separated list of step numbers to trace
+//! `SCENE` is a built-in name or a scene file (default `bench-cloth`), maybe with `@dy`: every
+//! node raised by `dy` metres, as `solver_defaults` takes it (`cloth-sphere@0.0005`: the same
+//! path as its `cloth-sphere-48@0.0005`), `RESOLUTION` its cloth resolution (default the
+//! scene's), `STEPS` a comma-separated list of step numbers to trace
 //! (default: the step with the most iterations) and `HESSIAN` a `[solver] hessian` value. One
 //! line per step comes first: iterations, factorisations, milliseconds and `‖∇g‖∞` where the
 //! step's last iteration began (a step that stopped far from stationary shows there).
@@ -31,7 +33,15 @@ use optistep::scene::{Scene, SolverKeys};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let name = args.next().unwrap_or_else(|| "bench-cloth".into());
+    let spec = args.next().unwrap_or_else(|| "bench-cloth".into());
+    let (name, dy) = match spec.split_once('@') {
+        Some((name, dy)) => (
+            name.to_string(),
+            dy.parse::<f64>()
+                .map_err(|e| format!("`{spec}`: the height after @: {e}"))?,
+        ),
+        None => (spec.clone(), 0.0),
+    };
     let resolution = args.next().map(|r| r.parse::<usize>()).transpose()?;
     let wanted = args
         .next()
@@ -53,6 +63,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     if let Some(r) = resolution {
         scene.set_resolution(r)?;
+    }
+    for y in scene.system.positions.iter_mut().skip(1).step_by(3) {
+        *y += dy;
     }
     if let Some(h) = hessian {
         SolverKeys {
