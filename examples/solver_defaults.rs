@@ -14,7 +14,8 @@
 //!     cargo run --release --example solver_defaults [-- VARIANT,… [SCENE,…]]
 //!
 //! `SKIP_STABILITY=1` in the environment leaves out the stability suite (for counting
-//! iterations on a few scenes). Per step it also reports triangular solves and inner (CG)
+//! iterations on a few scenes); `OWN_CAP=1` keeps each scene's own iteration cap
+//! (`cloth-sphere` sets 200: some of its drop heights need more than 100 at step 12). Per step it also reports triangular solves and inner (CG)
 //! iterations, where the trust region's cost goes.
 //!
 //! Variants are `[solver]` settings written as `hessian[+key=value…]`, e.g.
@@ -148,7 +149,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = scene(name)?;
             // The default cap for all; the scene's own tolerance.
             s.solver = variant(v, &s.solver)?;
-            s.solver.max_iterations = SolverSettings::default().max_iterations;
+            if std::env::var_os("OWN_CAP").is_none() {
+                s.solver.max_iterations = SolverSettings::default().max_iterations;
+            }
             let mut sim = s.simulation()?;
             let (mut its, mut fact, mut worst) = (0usize, 0usize, 0usize);
             let (mut solves, mut inner) = (0usize, 0usize);
