@@ -437,40 +437,53 @@ fn a_membrane_three_times_stiffer_converges_under_the_defaults_through_the_fallb
 }
 
 /// The same cloth with the primal stress (`tension = "primal"`, otherwise the defaults, no
-/// fallback) reaches the cap of 100 iterations in its first step: each Newton step turning the stiff membrane
-/// about its pinned corners counts the straight step's stretch times `Y h`.
+/// fallback) reaches the cap of 100 iterations within its first two steps: each Newton step
+/// turning the stiff membrane about its pinned corners counts the straight step's stretch
+/// times `Y h`. (Under the μ ladder, `modification = "shift"`, step 1 reaches it; under the
+/// default modified Cholesky step 1 converges in 96 iterations and step 2 reaches it.)
 #[test]
 fn the_thousandfold_stiff_cloth_needs_the_mixed_stress() {
-    let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
-    scene.solver.tension = optistep::solver::Tension::Primal;
-    scene.solver.fallback = None;
-    let mut sim = scene.simulation().unwrap();
-    assert!(matches!(
-        sim.step(),
-        Err(optistep::StepError::NotConverged {
-            step: 1,
-            iterations: 100,
-            ..
-        })
-    ));
+    for modification in optistep::solver::Modification::ALL {
+        let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+        scene.solver.tension = optistep::solver::Tension::Primal;
+        scene.solver.fallback = None;
+        scene.solver.modification = modification;
+        let mut sim = scene.simulation().unwrap();
+        let failed = (0..2).find_map(|_| sim.step().err());
+        assert!(
+            matches!(
+                failed,
+                Some(optistep::StepError::NotConverged {
+                    iterations: 100,
+                    ..
+                })
+            ),
+            "{modification:?}: {failed:?}"
+        );
+    }
 }
 
-/// `modification = "modified-cholesky"` on the benchmark cloth (N = 32, 60 steps of
-/// buckling under gravity, where the Hessian is indefinite): every step converges under the
-/// default cap, and the key is parsed by name with a one-line error for anything else. (The
-/// factor itself is checked in `solver::linear` and `solver::newton`'s unit tests.)
+/// `modification = "shift"` (the μ ladder; the default is `modified-cholesky`) on the
+/// benchmark cloth (N = 32, 60 steps of buckling under gravity, where the Hessian is
+/// indefinite): every step converges under the default cap, and the key is parsed by name
+/// with a one-line error for anything else. (The factors themselves are checked in
+/// `solver::linear` and `solver::newton`'s unit tests.)
 #[test]
-fn the_modified_cholesky_variant_converges_the_buckling_benchmark_cloth() {
+fn the_shift_ladder_variant_converges_the_buckling_benchmark_cloth() {
     use optistep::scene::SolverKeys;
-    use optistep::solver::{Modification, StepStatus, UnconvergedPolicy};
+    use optistep::solver::{Modification, SolverSettings, StepStatus, UnconvergedPolicy};
+    assert_eq!(
+        SolverSettings::default().modification,
+        Modification::ModifiedCholesky
+    );
     let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
     SolverKeys {
-        modification: Some("modified-cholesky".into()),
+        modification: Some("shift".into()),
         ..Default::default()
     }
     .apply(&mut scene.solver)
     .unwrap();
-    assert_eq!(scene.solver.modification, Modification::ModifiedCholesky);
+    assert_eq!(scene.solver.modification, Modification::Shift);
     scene.solver.on_unconverged = UnconvergedPolicy::Error;
     let mut sim = scene.simulation().unwrap();
     for _ in 0..scene.steps {

@@ -719,16 +719,23 @@ fn the_iteration_history_accounts_for_every_factorisation() {
 /// iterations. Steps that converge within K never run an inner iteration, longer ones do;
 /// every step converges with `g` never rising; on the buckling cloth the longest step gets
 /// shorter than `adaptive`'s alone (its shifted iterations wander, the trust region follows
-/// negative curvature); and the cloth stays with `adaptive`'s within a few millimetres.
+/// negative curvature); and the cloth stays with `adaptive`'s within a few millimetres. Both
+/// under the μ ladder (`modification = "shift"`), whose wandering the hand-over was made for:
+/// with the default modified Cholesky `adaptive` alone takes 9 iterations at most here.
 #[test]
 fn a_long_adaptive_step_hands_over_to_the_trust_region() {
+    use optistep::solver::Modification;
     let k = 4;
     // With the f64 preconditioner: the f32 one takes other wrinkles (its longest step is 29).
     let (hybrid, x) = bench_cloth_run(32, 30, |s| {
         s.trust_region_after = Some(k);
         s.preconditioner_precision = optistep::solver::Precision::Double;
+        s.modification = Modification::Shift;
     });
-    let (adaptive, x_adaptive) = bench_cloth_run(32, 30, |s| s.trust_region_after = Some(0));
+    let (adaptive, x_adaptive) = bench_cloth_run(32, 30, |s| {
+        s.trust_region_after = Some(0);
+        s.modification = Modification::Shift;
+    });
     for s in &hybrid {
         assert_converged_descending(s);
         if s.newton_iterations <= k {

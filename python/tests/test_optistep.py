@@ -73,8 +73,8 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", tension="dual")
     with pytest.raises(ValueError, match=r"^modification: unknown modification `diagonal`"):
         optistep.Scene.load("cloth", modification="diagonal")
-    assert optistep.Scene.load("cloth", modification="modified-cholesky").modification \
-        == "modified-cholesky"
+    assert optistep.Scene.load("cloth").modification == "modified-cholesky"
+    assert optistep.Scene.load("cloth", modification="shift").modification == "shift"
     with pytest.raises(ValueError, match=r"^fallback: unknown fallback strategy `dense`"):
         optistep.Scene.load("cloth", fallback="dense")
     assert optistep.Scene.load("cloth").fallback == "progressive"

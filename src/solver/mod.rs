@@ -269,9 +269,8 @@ impl Tension {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Modification {
     /// `H + μ max(Hᵢᵢ/mᵢ) M` with the smallest μ of a ×10 ladder that factorises, starting a
-    /// decade below the last climb's (default): every DOF is damped alike, and each failed
-    /// rung costs a factorisation attempt.
-    #[default]
+    /// decade below the last climb's: every DOF is damped alike, and each failed rung costs a
+    /// factorisation attempt.
     Shift,
     /// Where `H` does not factorise, a modified Cholesky factorisation instead of the ladder:
     /// `S = W^{-1/2} H W^{-1/2}` (`W` the inertia `M/(c h²)`, so every DOF's inertia is 1)
@@ -280,8 +279,10 @@ pub enum Modification {
     /// bound `L`'s entries ([`linear::SparseCholesky::factorize_modified`]): `H` is changed
     /// only at the pivots that fail or would make the elimination grow, for one failed
     /// attempt and one modified factorisation. In `adaptive`, only until a stalled trust
-    /// region hands a step back (then the ladder). Measured (README *Choosing the default*):
-    /// fewer iterations on the contact scenes, about the same time.
+    /// region hands a step back (then the ladder). The default since 2026-12-24 (README
+    /// *Choosing the default*): fewer iterations on the chaotic drapes from every drop height
+    /// measured, 3–4 % less time over issue 10's seven scenes.
+    #[default]
     ModifiedCholesky,
 }
 
@@ -513,7 +514,8 @@ pub struct SolverSettings {
     pub ordering: ordering::Ordering,
     /// the tension in the springs' geometric stiffness (default mixed)
     pub tension: Tension,
-    /// `adaptive`, `exact`: how an indefinite Hessian is made positive definite (default shift)
+    /// `adaptive`, `exact`: how an indefinite Hessian is made positive definite (default
+    /// modified-cholesky)
     pub modification: Modification,
     /// The strategy a step is solved again with, from the same start and with its carried
     /// forces dropped, when [`SolverSettings::hessian`] does not converge it (iteration cap,
@@ -554,7 +556,7 @@ impl Default for SolverSettings {
             preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,
             tension: Tension::Mixed,
-            modification: Modification::Shift,
+            modification: Modification::ModifiedCholesky,
             fallback: Some(HessianStrategy::Progressive),
             saddles: SaddlePolicy::Escape,
         }

@@ -1265,6 +1265,8 @@ mod tests {
             values,
             cholesky: Some(cholesky),
             shifted: true,
+            // The ladder's tests; the modified factorisation's set it themselves.
+            modification: Modification::Shift,
             ..Default::default()
         }
     }
