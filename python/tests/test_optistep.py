@@ -631,9 +631,12 @@ def test_a_saddle_the_benchmark_cloth_stops_at_is_left_under_the_default():
     # The 32² benchmark cloth's step 8 converges, under `saddles="accept"`, at a compressed
     # state whose Hessian is indefinite (a saddle of the step's potential); under the default
     # `escape` the solver leaves it along negative curvature once, and the cloth follows
-    # another path from there.
+    # another path from there. Both under the μ ladder (`modification="shift"`), on whose path
+    # the saddle lies: the default modified Cholesky's path meets none in these 10 steps.
     def run(**keys):
-        sim = optistep.Scene.load("bench-cloth", resolution=32, **keys).simulation()
+        sim = optistep.Scene.load(
+            "bench-cloth", resolution=32, modification="shift", **keys
+        ).simulation()
         escapes = sum(sim.step()["negative_curvature_steps"] for _ in range(10))
         return escapes, sim.positions
 
