@@ -42,7 +42,7 @@ pub(crate) enum EdgeEdge {
 
 type P = [f64; 3];
 
-fn sub(a: &P, b: &P) -> P {
+pub(crate) fn sub(a: &P, b: &P) -> P {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 fn dot(a: &P, b: &P) -> f64 {

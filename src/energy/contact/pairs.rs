@@ -307,7 +307,6 @@ pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Opti
         Arg::Point(k) => Some(k),
         Arg::Centre => None,
     };
-    let sub = |p: &P, q: &P| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
     // The plane formulas between mesh primitives in closed form, in (w, u₁, u₂). Against a
     // sphere the jets stay (there `w` reaches the centre, many edge lengths away): with the
     // closed form, drops of `cloth-sphere` from several heights took much longer steps
@@ -318,7 +317,7 @@ pub(crate) fn derivatives(kind: Kind, x: &[P; 4], dhat: f64, kappa: f64) -> Opti
         _ => None,
     };
     let e = if let Some(y) = plane {
-        let [w, u1, u2] = y.map(|(p, m)| sub(&value(p), &value(m)));
+        let [w, u1, u2] = y.map(|(p, m)| distance::sub(&value(p), &value(m)));
         let blocks = y.map(|(p, m)| (moving(p), moving(m)));
         barrier_jet(
             distance::plane_squared_jet(&w, &u1, &u2),
