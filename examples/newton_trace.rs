@@ -31,17 +31,13 @@
 
 use optistep::scene::{Scene, SolverKeys};
 
+#[path = "support/height.rs"]
+mod height;
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let spec = args.next().unwrap_or_else(|| "bench-cloth".into());
-    let (name, dy) = match spec.split_once('@') {
-        Some((name, dy)) => (
-            name.to_string(),
-            dy.parse::<f64>()
-                .map_err(|e| format!("`{spec}`: the height after @: {e}"))?,
-        ),
-        None => (spec.clone(), 0.0),
-    };
+    let (name, dy) = height::split(&spec)?;
     let resolution = args.next().map(|r| r.parse::<usize>()).transpose()?;
     let wanted = args
         .next()
@@ -53,10 +49,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .transpose()?;
     let hessian = args.next();
 
-    let mut scene = match Scene::builtin(&name) {
+    let mut scene = match Scene::builtin(name) {
         Some(s) => s?,
         None => {
-            let path = std::path::Path::new(&name);
+            let path = std::path::Path::new(name);
             let dir = path.parent().unwrap_or(std::path::Path::new("."));
             Scene::from_bytes_in(&std::fs::read(path)?, dir)?
         }
@@ -64,9 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(r) = resolution {
         scene.set_resolution(r)?;
     }
-    for y in scene.system.positions.iter_mut().skip(1).step_by(3) {
-        *y += dy;
-    }
+    height::raise(&mut scene, dy);
     if let Some(h) = hessian {
         SolverKeys {
             hessian: Some(h),

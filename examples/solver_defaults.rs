@@ -35,21 +35,15 @@ use optistep::solver::{SolverSettings, StepStatus};
 use optistep::study::stability;
 use std::time::Instant;
 
+#[path = "support/height.rs"]
+mod height;
+
 /// A scene of the comparison: a built-in, maybe at another resolution, and with `@dy` (metres)
 /// every node raised by `dy` — the same scene from another height, for an ensemble.
 fn scene(spec: &str) -> Result<Scene, Box<dyn std::error::Error>> {
-    let (name, dy) = match spec.split_once('@') {
-        Some((name, dy)) => (
-            name,
-            dy.parse::<f64>()
-                .map_err(|e| format!("`{spec}`: the height after @: {e}"))?,
-        ),
-        None => (spec, 0.0),
-    };
+    let (name, dy) = height::split(spec)?;
     let mut s = named_scene(name)?;
-    for y in s.system.positions.iter_mut().skip(1).step_by(3) {
-        *y += dy;
-    }
+    height::raise(&mut s, dy);
     Ok(s)
 }
 
