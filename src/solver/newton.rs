@@ -951,7 +951,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 }
                 // A step a stalled trust region handed back climbs the shift ladder: with the
                 // modified factor there, `cloth-sphere` from 1 mm higher reached the cap at its
-                // step 22 (2026-12-18); before the hand-over the modified factor converges it.
+                // step 22 (2026-12-18), and over seven drop heights it took 23.0 factorisations
+                // per step against the ladder's 18.1, its longest step 122 iterations against
+                // 80 (2026-12-24); before the hand-over the modified factor converges it.
                 self.cache.modification = if self.handover == Handover::Back {
                     Modification::Shift
                 } else {
