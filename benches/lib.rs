@@ -85,11 +85,12 @@ fn kernels(c: &mut Criterion) {
                 assert!(chol.factorize(&pattern.col_ptr, &pattern.row_idx, black_box(&values)))
             })
         });
-        // `modification = "modified-cholesky"`'s factorisation of the same matrix: the scaling
-        // copy and faer's LDLᵀ with regularised pivots (none replaced here, the matrix is
-        // positive definite), beside the LLᵀ above. 2026-12-18, N = 128, same run: 83.1
-        // against 80.4 ms (+3 %); so where the variant loses at N = 128 it is the number of
-        // factorisations, not their price.
+        // `modification = "modified-cholesky"`'s factorisation of the same matrix (the default
+        // modification's second attempt where `H` does not factorise): the scaling copy and the
+        // supernodal `L D Lᵀ` with Gill–Murray–Wright's bounded pivots (none replaced here, the
+        // matrix is positive definite), beside the `L Lᵀ` above. 2026-12-24, same run: 13.2
+        // against 11.8 ms at N = 64, 22.0 against 21.0 at N = 81 (+5–12 %); where the variant
+        // loses it is the number of factorisations, not their price.
         let scaling: Vec<f64> = inertia.iter().map(|w| w.sqrt().recip()).collect();
         let pivot = 1e-2 * pattern.max_relative_diagonal(&values, &inertia);
         group.bench_function("modified factorization", |b| {

@@ -1343,8 +1343,8 @@ fn a_step_ends_only_where_the_newton_estimate_confirms_the_test() {
 }
 
 /// `fallback`: a step the configured strategy does not converge is solved again from the same
-/// start by the fallback, which then goes first. On `stiff-cloth-1000`, `exact` reaches the cap
-/// at step 1 (its shifted steps stall); with `fallback = "projected"` that step is the cap's
+/// start by the fallback, which then goes first. On `stiff-cloth-1000`, `exact` on the shift
+/// ladder reaches the cap at step 1 (its shifted steps stall); with `fallback = "projected"` that step is the cap's
 /// 100 iterations plus exactly the iterations of a run with `projected` alone, ending where
 /// that run ends — the second attempt starts from the same predictor with the carried stresses
 /// dropped, as the first step of a simulation does — and the next steps go to `projected`
@@ -1356,6 +1356,8 @@ fn a_failed_step_is_solved_again_by_the_fallback_which_then_goes_first() {
     let run = |hessian, fallback, steps: usize| {
         let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
         scene.solver.hessian = hessian;
+        // `exact` on the ladder: under the modified Cholesky it converges step 1 in 49.
+        scene.solver.modification = optistep::solver::Modification::Shift;
         scene.solver.fallback = fallback;
         scene.solver.record_history = true;
         let mut sim = scene.simulation().unwrap();
@@ -1421,8 +1423,8 @@ fn a_failed_step_is_solved_again_by_the_fallback_which_then_goes_first() {
 /// is solved again by the fallback, as under `error` — the same step, to the bit; where neither
 /// converges, the fallback's last iterate is kept and the step marked, as under `accept`, and
 /// that iterate is the fallback's own capped run from the step's start. `accept` itself never
-/// solves a step twice. (`exact` fails `stiff-cloth-1000`'s step 1 and `projected` converges
-/// it; neither does within five iterations.)
+/// solves a step twice. (`exact` on the shift ladder fails `stiff-cloth-1000`'s step 1 and
+/// `projected` converges it; neither does within five iterations.)
 #[test]
 fn fallback_then_accept_solves_again_and_keeps_the_fallbacks_iterate_where_neither_converges() {
     use optistep::scene::{builtin, Scene};
@@ -1432,6 +1434,8 @@ fn fallback_then_accept_solves_again_and_keeps_the_fallbacks_iterate_where_neith
     let run = |hessian, policy, cap: usize| {
         let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
         scene.solver.hessian = hessian;
+        // `exact` on the ladder: under the modified Cholesky it converges step 1 in 49.
+        scene.solver.modification = optistep::solver::Modification::Shift;
         scene.solver.fallback = Some(Projected);
         scene.solver.on_unconverged = policy;
         scene.solver.max_iterations = cap;
@@ -1476,5 +1480,65 @@ fn fallback_then_accept_solves_again_and_keeps_the_fallbacks_iterate_where_neith
         e.to_string(),
         "solver.on_unconverged: unknown policy `ignore` (expected one of: error, accept, \
          fallback-then-accept)"
+    );
+}
+
+/// `exact` under the default modified Cholesky: where the modified factor is rejected (it
+/// changed more than the equation it solves) no projection follows, so the direction comes
+/// from the shift ladder, not the gradient. On `stiff-cloth-1000` step 1 converges in 49
+/// iterations without a gradient step; taking the gradient instead, `exact` reached the cap
+/// there (and at every step of the benchmark cloth at N = 64).
+#[test]
+fn exact_climbs_the_ladder_where_the_modified_factor_is_rejected() {
+    use optistep::scene::{builtin, Scene};
+    use optistep::solver::Modification;
+    let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+    assert_eq!(scene.solver.modification, Modification::ModifiedCholesky);
+    scene.solver.hessian = HessianStrategy::Exact;
+    scene.solver.record_history = true;
+    let mut sim = scene.simulation().unwrap();
+    let s = sim.step().unwrap();
+    assert_converged_descending(&s);
+    assert_eq!(s.gradient_fallbacks, 0);
+    assert!(s.newton_iterations < scene.solver.max_iterations);
+    // A ladder's direction: shifted, after the failed attempt, the rejected modified factor
+    // and at least one rung.
+    assert!(
+        s.history
+            .iter()
+            .any(|r| r.shift > 0.0 && r.factorizations >= 3),
+        "no iteration climbed the ladder"
+    );
+}
+
+/// `adaptive` under the default modified Cholesky: once a step's modified direction has been
+/// rejected, the step's later iterations before the hand-over skip the modified attempt — the
+/// unshifted one fails, the projected Hessian gives the direction, two factorisations instead
+/// of three. On `cloth-sphere`, whose wrap steps reject it at almost every early iteration,
+/// that is a tenth of its factorisations for the same iterations (2026-12-24, seven drop heights
+/// at N = 48: 16.3 against 18.1 per step).
+#[test]
+fn adaptive_skips_the_modified_attempt_after_a_rejection_in_the_step() {
+    use optistep::scene::{builtin, Scene};
+    let mut scene = Scene::parse(builtin("cloth-sphere").unwrap()).unwrap();
+    scene.set_resolution(16).unwrap();
+    scene.solver.record_history = true;
+    let k = scene.solver.handover_after();
+    let mut sim = scene.simulation().unwrap();
+    let mut skipped = 0;
+    for _ in 0..30 {
+        let s = sim.step().unwrap();
+        let early = &s.history[..s.history.len().min(k)];
+        // A rejection: the failed attempt, the rejected modified factor, the projected one.
+        if let Some(first) = early.iter().position(|r| r.factorizations == 3) {
+            for r in &early[first + 1..] {
+                assert!(r.factorizations <= 2, "step {}: {r:?}", s.step);
+                skipped += usize::from(r.factorizations == 2);
+            }
+        }
+    }
+    assert!(
+        skipped > 0,
+        "no rejection was followed by a skip: the case no longer exercises it"
     );
 }

@@ -46,7 +46,10 @@ pub enum HessianStrategy {
     /// Every element projected to PSD: always positive definite, but only linearly convergent
     /// while elements (compressed springs) are clamped.
     Projected,
-    /// The true Hessian; when it is indefinite, `H + μM` with μ growing ×10.
+    /// The true Hessian; when it is indefinite, modified by [`Modification`], never projected:
+    /// the modified Cholesky factor until a step rejects one (it changed more than the
+    /// equation it solves), then `H + μM` with μ growing ×10 for the rest of that step — or
+    /// that shift throughout under `modification = "shift"`.
     Exact,
     /// The true Hessian when it factorises (after small shifts), the projected one when it does
     /// not (default). The README's speed section has the measured iterations of each.
@@ -278,8 +281,11 @@ pub enum Modification {
     /// `≤ min(½, 10⁻⁵ s)` replaced by `10⁻² s` (`s = max Sᵢᵢ`) and every pivot raised to
     /// bound `L`'s entries ([`linear::SparseCholesky::factorize_modified`]): `H` is changed
     /// only at the pivots that fail or would make the elimination grow, for one failed
-    /// attempt and one modified factorisation. In `adaptive`, only until a stalled trust
-    /// region hands a step back (then the ladder). The default since 2026-12-24 (README
+    /// attempt and one modified factorisation. A modified factor that changed more than the
+    /// equation it solves (`‖E d‖∞ > ‖∇g‖∞`) is rejected: `adaptive` then projects, and for
+    /// the rest of the step skips the modified attempt (the unshifted one, then the projected
+    /// Hessian); `exact` climbs the ladder for the rest of the step. In `adaptive`, only until
+    /// a stalled trust region hands a step back (then the ladder). The default since 2026-12-24 (README
     /// *Choosing the default*): fewer iterations on the chaotic drapes from every drop height
     /// measured, 3–4 % less time over issue 10's seven scenes.
     #[default]

@@ -103,6 +103,10 @@ pub struct NewtonCache {
     exact_failed: bool,
     /// the elimination order of the current analysis (`None`: faer's AMD)
     order: Option<Vec<usize>>,
+    /// a modified Cholesky direction of this time step was too modified to use
+    /// ([`MODIFIED_RESIDUAL_CAP`]): `adaptive`'s later directions in the step skip the
+    /// modified attempt
+    modified_rejected: bool,
 }
 
 impl NewtonCache {
@@ -446,6 +450,7 @@ impl NewtonCache {
             // cloth and its BDF2 case with h = 1 s, the modified directions alone left the
             // solver at the cap (2026-12-18).
             if relative > MODIFIED_RESIDUAL_CAP {
+                self.modified_rejected = true;
                 return None;
             }
             // Far above round-off: a pivot was changed (one in `(0, floor]` can be changed
@@ -542,8 +547,10 @@ impl NewtonCache {
         (dhd > 0.0 && gd < 0.0 && alpha > 1.0).then(|| d * alpha)
     }
 
-    /// [`NewtonCache::regularised_direction`] up to the largest μ, then the mass-scaled
-    /// gradient direction `−c h² M⁻¹ ∇g`: always a descent direction.
+    /// [`NewtonCache::regularised_direction`] up to the largest μ (under
+    /// [`Modification::ModifiedCholesky`], the shift ladder where the modified factor is
+    /// rejected), then the mass-scaled gradient direction `−c h² M⁻¹ ∇g`: always a descent
+    /// direction.
     pub(crate) fn direction(
         &mut self,
         ip: &IncrementalPotential,
@@ -552,6 +559,24 @@ impl NewtonCache {
     ) -> DVector<f64> {
         if let Some(d) = self.regularised_direction(ip.inertia(), grad, MU_LAST, stats) {
             return d;
+        }
+        if self.modification == Modification::ModifiedCholesky {
+            // The modified factor was too modified to use (or broke down), and here no
+            // projection follows: climb the shift ladder, from a decade below where its last
+            // climb ended, before the gradient. Without it `exact` took inertia-scaled
+            // gradient steps wherever the modification was rejected, and reached the cap at
+            // every step of the benchmark cloth at N = 64 (95.3 iterations per step, against
+            // 10.6 under `shift`; 2026-12-24).
+            self.modification = Modification::Shift;
+            self.last_mu = (self.climb_memory / 10.0).max(MU_FIRST);
+            self.climbed = true;
+            let shifted = self.regularised_direction(ip.inertia(), grad, MU_LAST, stats);
+            self.modification = Modification::ModifiedCholesky;
+            if let Some(d) = shifted {
+                // The next such climb starts a decade below this one's shift.
+                self.climb_memory = self.last_mu;
+                return d;
+            }
         }
         stats.gradient_fallbacks += 1;
         self.last_mu = MU_LAST;
@@ -703,6 +728,7 @@ impl<'c> Newton<'c> {
         position_scale: f64,
     ) -> Self {
         cache.begin_trust_region_step();
+        cache.modified_rejected = false;
         Self {
             cache,
             settings: settings.clone(),
@@ -769,7 +795,15 @@ impl<'c> Newton<'c> {
         let plain = |d| Ok((d, None, false));
         match strategy {
             HessianStrategy::Adaptive => {
-                match cache.regularised_direction(ip.inertia(), grad, ADAPTIVE_MU_CAP, stats) {
+                let cap = if cache.modified_rejected
+                    && cache.modification == Modification::ModifiedCholesky
+                {
+                    cache.last_mu = 0.0;
+                    0.0
+                } else {
+                    ADAPTIVE_MU_CAP
+                };
+                match cache.regularised_direction(ip.inertia(), grad, cap, stats) {
                     Some(d) => plain(d),
                     None => {
                         // Too indefinite for a small shift: this iteration uses the projected
@@ -954,7 +988,12 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 // step 22 (2026-12-18), and over seven drop heights it took 23.0 factorisations
                 // per step against the ladder's 18.1, its longest step 122 iterations against
                 // 80 (2026-12-24); before the hand-over the modified factor converges it.
-                self.cache.modification = if self.handover == Handover::Back {
+                // So does the rest of an `exact` step once its modified factor was rejected:
+                // each later iteration would pay the failed attempt and the modified one before
+                // climbing (`cloth-sphere` 104.5 factorisations per step against 31.4 iterations).
+                let rejected =
+                    self.cache.modified_rejected && self.settings.hessian == HessianStrategy::Exact;
+                self.cache.modification = if self.handover == Handover::Back || rejected {
                     Modification::Shift
                 } else {
                     self.settings.modification
