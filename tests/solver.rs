@@ -1344,12 +1344,12 @@ fn a_step_ends_only_where_the_newton_estimate_confirms_the_test() {
 
 /// `fallback`: a step the configured strategy does not converge is solved again from the same
 /// start by the fallback, which then goes first. On `stiff-cloth-1000`, `exact` on the shift
-/// ladder reaches the cap at step 1 (its shifted steps stall); with `fallback = "projected"` that step is the cap's
-/// 100 iterations plus exactly the iterations of a run with `projected` alone, ending where
-/// that run ends — the second attempt starts from the same predictor with the carried stresses
-/// dropped, as the first step of a simulation does — and the next steps go to `projected`
-/// first, so they are that run's steps iteration for iteration. Every counter adds both
-/// attempts' work and the history keeps both, the failed attempt's first.
+/// ladder reaches the cap at step 1 (its shifted steps stall); with `fallback = "projected"`
+/// that step is the cap's 100 iterations plus exactly the iterations of a run with `projected`
+/// alone, ending where that run ends — the second attempt starts from the same predictor with
+/// the carried stresses dropped, as the first step of a simulation does — and the next steps
+/// go to `projected` first, so they are that run's steps iteration for iteration. Every
+/// counter adds both attempts' work and the history keeps both, the failed attempt's first.
 #[test]
 fn a_failed_step_is_solved_again_by_the_fallback_which_then_goes_first() {
     use optistep::scene::{builtin, Scene};

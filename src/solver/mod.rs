@@ -284,10 +284,10 @@ pub enum Modification {
     /// attempt and one modified factorisation. A modified factor that changed more than the
     /// equation it solves (`‖E d‖∞ > ‖∇g‖∞`) is rejected: `adaptive` then projects, and for
     /// the rest of the step skips the modified attempt (the unshifted one, then the projected
-    /// Hessian); `exact` climbs the ladder for the rest of the step. In `adaptive`, only until
-    /// a stalled trust region hands a step back (then the ladder). The default since 2026-12-24 (README
-    /// *Choosing the default*): fewer iterations on the chaotic drapes from every drop height
-    /// measured, 3–4 % less time over issue 10's seven scenes.
+    /// Hessian); `exact` climbs the ladder for the rest of the step. In `adaptive`, only
+    /// until a stalled trust region hands a step back (then the ladder). The default since
+    /// 2026-12-24 (README *Choosing the default*): fewer iterations on the chaotic drapes from
+    /// every drop height measured, 3–4 % less time over issue 10's seven scenes.
     #[default]
     ModifiedCholesky,
 }

@@ -105,7 +105,7 @@ pub struct NewtonCache {
     order: Option<Vec<usize>>,
     /// a modified Cholesky direction of this time step was too modified to use
     /// ([`MODIFIED_RESIDUAL_CAP`]): `adaptive`'s later directions in the step skip the
-    /// modified attempt
+    /// modified attempt, and `exact`'s climb the shift ladder
     modified_rejected: bool,
 }
 
