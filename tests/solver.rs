@@ -1485,9 +1485,9 @@ fn fallback_then_accept_solves_again_and_keeps_the_fallbacks_iterate_where_neith
 
 /// `exact` under the default modified Cholesky: where the modified factor is rejected (it
 /// changed more than the equation it solves) no projection follows, so the direction comes
-/// from the shift ladder, not the gradient. On `stiff-cloth-1000` step 1 converges in 49
-/// iterations without a gradient step; taking the gradient instead, `exact` reached the cap
-/// there (and at every step of the benchmark cloth at N = 64).
+/// from the shift ladder, not the gradient. On `stiff-cloth-1000` step 1 converges within the
+/// cap, without a gradient step and with at least one ladder iteration; taking the gradient
+/// instead, `exact` reached the cap there.
 #[test]
 fn exact_climbs_the_ladder_where_the_modified_factor_is_rejected() {
     use optistep::scene::{builtin, Scene};
@@ -1514,9 +1514,9 @@ fn exact_climbs_the_ladder_where_the_modified_factor_is_rejected() {
 /// `adaptive` under the default modified Cholesky: once a step's modified direction has been
 /// rejected, the step's later iterations before the hand-over skip the modified attempt — the
 /// unshifted one fails, the projected Hessian gives the direction, two factorisations instead
-/// of three. On `cloth-sphere`, whose wrap steps reject it at almost every early iteration,
-/// that is a tenth of its factorisations for the same iterations (2026-12-24, seven drop heights
-/// at N = 48: 16.3 against 18.1 per step).
+/// of three. Checked on `cloth-sphere` at 16², whose wrap steps reject it at almost every
+/// early iteration: no early iteration after a rejection takes three, and some take two (what
+/// the skip saves at N = 48 is measured in the README, *Choosing the default*).
 #[test]
 fn adaptive_skips_the_modified_attempt_after_a_rejection_in_the_step() {
     use optistep::scene::{builtin, Scene};

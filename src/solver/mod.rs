@@ -286,8 +286,8 @@ pub enum Modification {
     /// the rest of the step skips the modified attempt (the unshifted one, then the projected
     /// Hessian); `exact` climbs the ladder for the rest of the step. In `adaptive`, only
     /// until a stalled trust region hands a step back (then the ladder). The default since
-    /// 2026-12-24 (README *Choosing the default*): fewer iterations on the chaotic drapes from
-    /// every drop height measured, 3–4 % less time over issue 10's seven scenes.
+    /// 2026-12-24: the least time over issue 10's seven scenes among the variants that keep
+    /// every stability verdict (README *Choosing the default* has the figures).
     #[default]
     ModifiedCholesky,
 }
