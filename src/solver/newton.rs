@@ -88,10 +88,6 @@ pub struct NewtonCache {
     /// whether the last direction came from a shifted matrix `H + μM`, μ > 0 (or a modified
     /// Cholesky factor that changed a pivot)
     pub(super) shifted: bool,
-    /// how [`NewtonCache::regularised_direction`] modifies an indefinite Hessian (the
-    /// settings' [`Modification`], or the ladder after a hand-back: set by each Newton
-    /// iteration before it asks for a direction)
-    modification: Modification,
     /// the trust region's radius, preconditioner and forcing history
     pub(super) tr: super::trust_region::TrustRegion,
     /// the warm start's factorised constant Hessian
@@ -322,9 +318,10 @@ impl NewtonCache {
         inertia: &[f64],
         grad: &DVector<f64>,
         mu_cap: f64,
+        modification: Modification,
         stats: &mut StepStats,
     ) -> Option<DVector<f64>> {
-        if self.modification == Modification::ModifiedCholesky && mu_cap > 0.0 {
+        if modification == Modification::ModifiedCholesky && mu_cap > 0.0 {
             return self.modified_direction(inertia, grad, stats);
         }
         let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
@@ -555,23 +552,25 @@ impl NewtonCache {
         &mut self,
         ip: &IncrementalPotential,
         grad: &DVector<f64>,
+        modification: Modification,
         stats: &mut StepStats,
     ) -> DVector<f64> {
-        if let Some(d) = self.regularised_direction(ip.inertia(), grad, MU_LAST, stats) {
+        if let Some(d) =
+            self.regularised_direction(ip.inertia(), grad, MU_LAST, modification, stats)
+        {
             return d;
         }
-        if self.modification == Modification::ModifiedCholesky {
+        if modification == Modification::ModifiedCholesky {
             // The modified factor was too modified to use (or broke down), and here no
             // projection follows: climb the shift ladder, from a decade below where its last
             // climb ended, before the gradient. Without it `exact` took inertia-scaled
             // gradient steps wherever the modification was rejected, and reached the cap at
             // every step of the benchmark cloth at N = 64 (95.3 iterations per step, against
             // 10.6 under `shift`; 2026-12-24).
-            self.modification = Modification::Shift;
             self.last_mu = (self.climb_memory / 10.0).max(MU_FIRST);
             self.climbed = true;
-            let shifted = self.regularised_direction(ip.inertia(), grad, MU_LAST, stats);
-            self.modification = Modification::ModifiedCholesky;
+            let shifted =
+                self.regularised_direction(ip.inertia(), grad, MU_LAST, Modification::Shift, stats);
             if let Some(d) = shifted {
                 // The next such climb starts a decade below this one's shift.
                 self.climb_memory = self.last_mu;
@@ -756,6 +755,27 @@ impl<'c> Newton<'c> {
         self.handover = Handover::Back;
     }
 
+    /// How this iteration's direction modifies an indefinite Hessian: the settings'
+    /// [`Modification`], or the shift ladder for the rest of a step that a stalled trust region
+    /// handed back or whose `exact` modified factor was rejected.
+    fn modification(&self) -> Modification {
+        // A step a stalled trust region handed back climbs the shift ladder: with the
+        // modified factor there, `cloth-sphere` from 1 mm higher reached the cap at its step 22
+        // (2026-12-18), and over seven drop heights it took 23.0 factorisations per step
+        // against the ladder's 18.1, its longest step 122 iterations against 80 (2026-12-24);
+        // before the hand-over the modified factor converges it. So does the rest of an
+        // `exact` step once its modified factor was rejected: each later iteration would pay
+        // the failed attempt and the modified one before climbing (`cloth-sphere` 104.5
+        // factorisations per step against 31.4 iterations).
+        let rejected =
+            self.cache.modified_rejected && self.settings.hessian == HessianStrategy::Exact;
+        if self.handover == Handover::Back || rejected {
+            Modification::Shift
+        } else {
+            self.settings.modification
+        }
+    }
+
     /// The strategy of this iteration's direction: the configured one, or `trust-region` while
     /// a step of `adaptive` is handed over to it (the hand-over's one record is `handover`).
     fn strategy(&self) -> HessianStrategy {
@@ -785,6 +805,7 @@ impl<'c> Newton<'c> {
         grad: &DVector<f64>,
     ) -> Result<(DVector<f64>, Option<super::trust_region::Direction>, bool), String> {
         let strategy = self.strategy();
+        let modification = self.modification();
         let (cache, settings, stats) = (&mut *self.cache, &self.settings, &mut self.stats);
         let try_exact = !(settings.hessian == HessianStrategy::Progressive && cache.exact_failed);
         if try_exact {
@@ -795,21 +816,20 @@ impl<'c> Newton<'c> {
         let plain = |d| Ok((d, None, false));
         match strategy {
             HessianStrategy::Adaptive => {
-                let cap = if cache.modified_rejected
-                    && cache.modification == Modification::ModifiedCholesky
-                {
-                    cache.last_mu = 0.0;
-                    0.0
-                } else {
-                    ADAPTIVE_MU_CAP
-                };
-                match cache.regularised_direction(ip.inertia(), grad, cap, stats) {
+                let cap =
+                    if cache.modified_rejected && modification == Modification::ModifiedCholesky {
+                        cache.last_mu = 0.0;
+                        0.0
+                    } else {
+                        ADAPTIVE_MU_CAP
+                    };
+                match cache.regularised_direction(ip.inertia(), grad, cap, modification, stats) {
                     Some(d) => plain(d),
                     None => {
                         // Too indefinite for a small shift: this iteration uses the projected
                         // Hessian instead.
                         cache.assemble_projected(ip, y, settings, stats)?;
-                        plain(cache.direction(ip, grad, stats))
+                        plain(cache.direction(ip, grad, modification, stats))
                     }
                 }
             }
@@ -817,7 +837,7 @@ impl<'c> Newton<'c> {
                 // Unshifted: μ = 0 only.
                 cache.last_mu = 0.0;
                 let exact = if try_exact {
-                    cache.regularised_direction(ip.inertia(), grad, 0.0, stats)
+                    cache.regularised_direction(ip.inertia(), grad, 0.0, modification, stats)
                 } else {
                     None
                 };
@@ -829,7 +849,7 @@ impl<'c> Newton<'c> {
                     cache.assemble_projected(ip, y, settings, stats)?;
                 }
                 cache.last_mu = 0.0;
-                plain(cache.direction(ip, grad, stats))
+                plain(cache.direction(ip, grad, modification, stats))
             }
             HessianStrategy::TrustRegion => {
                 // Within a decade of the tolerance, solve accurately enough for the test.
@@ -837,14 +857,14 @@ impl<'c> Newton<'c> {
                 let near = previous > 0.0 && previous < 10.0 * settings.tolerance;
                 match cache.trust_region_direction(ip, y, grad, settings, near, stats) {
                     Some(direction) => Ok((direction.p.clone(), Some(direction), false)),
-                    None => plain(cache.direction(ip, grad, stats)),
+                    None => plain(cache.direction(ip, grad, modification, stats)),
                 }
             }
             HessianStrategy::Levenberg => match cache.levenberg_direction(ip, grad, stats) {
                 Some(d) => Ok((d, None, true)),
-                None => plain(cache.direction(ip, grad, stats)),
+                None => plain(cache.direction(ip, grad, modification, stats)),
             },
-            _ => plain(cache.direction(ip, grad, stats)),
+            _ => plain(cache.direction(ip, grad, modification, stats)),
         }
     }
 }
@@ -983,21 +1003,6 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                     // the factor holds a shifted Hessian).
                     self.handover_best = (gnorm, self.stats.newton_iterations);
                 }
-                // A step a stalled trust region handed back climbs the shift ladder: with the
-                // modified factor there, `cloth-sphere` from 1 mm higher reached the cap at its
-                // step 22 (2026-12-18), and over seven drop heights it took 23.0 factorisations
-                // per step against the ladder's 18.1, its longest step 122 iterations against
-                // 80 (2026-12-24); before the hand-over the modified factor converges it.
-                // So does the rest of an `exact` step once its modified factor was rejected:
-                // each later iteration would pay the failed attempt and the modified one before
-                // climbing (`cloth-sphere` 104.5 factorisations per step against 31.4 iterations).
-                let rejected =
-                    self.cache.modified_rejected && self.settings.hessian == HessianStrategy::Exact;
-                self.cache.modification = if self.handover == Handover::Back || rejected {
-                    Modification::Shift
-                } else {
-                    self.settings.modification
-                };
                 match self.fresh_direction(ip, y.as_slice(), &grad) {
                     Ok(fresh) => fresh,
                     Err(reason) => {
@@ -1306,8 +1311,6 @@ mod tests {
             values,
             cholesky: Some(cholesky),
             shifted: true,
-            // The ladder's tests; the modified factorisation's set it themselves.
-            modification: Modification::Shift,
             ..Default::default()
         }
     }
@@ -1328,6 +1331,7 @@ mod tests {
                 &[1.0; 3],
                 &DVector::from_element(3, 1.0),
                 1.0,
+                Modification::Shift,
                 &mut stats,
             );
             assert!(d.is_some());
@@ -1363,13 +1367,13 @@ mod tests {
     /// where the ladder climbs a decade per attempt.
     #[test]
     fn a_modified_cholesky_direction_is_newtons_or_changes_the_failing_pivot() {
+        const MODIFIED: Modification = Modification::ModifiedCholesky;
         let mut cache = cache_with([[4.0, 1.0, 0.0], [1.0, 3.0, 0.5], [0.0, 0.5, 2.0]]);
-        cache.modification = Modification::ModifiedCholesky;
         let g = DVector::from_vec(vec![1.0, -2.0, 0.3]);
         let inertia = [0.5; 3];
         let mut stats = StepStats::default();
         let d = cache
-            .regularised_direction(&inertia, &g, ADAPTIVE_MU_CAP, &mut stats)
+            .regularised_direction(&inertia, &g, ADAPTIVE_MU_CAP, MODIFIED, &mut stats)
             .unwrap();
         assert_eq!(stats.numeric_factorizations, 1);
         assert!(!cache.shifted);
@@ -1383,11 +1387,10 @@ mod tests {
         // becomes δ s = 1e-2 · 2 = 0.02, i.e. 0.01 in A's units. The modification E d shows
         // in the residual, 101 |g₂| against ‖g‖∞ = 2: within the cap for g₂ = 0.003.
         let mut cache = cache_with([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]);
-        cache.modification = Modification::ModifiedCholesky;
         let mut stats = StepStats::default();
         let g = DVector::from_vec(vec![1.0, -2.0, 0.003]);
         let d = cache
-            .regularised_direction(&inertia, &g, ADAPTIVE_MU_CAP, &mut stats)
+            .regularised_direction(&inertia, &g, ADAPTIVE_MU_CAP, MODIFIED, &mut stats)
             .unwrap();
         assert_eq!(stats.numeric_factorizations, 2);
         assert!(cache.shifted);
@@ -1399,16 +1402,15 @@ mod tests {
         // direction, and `adaptive` projects instead.
         let steep = DVector::from_vec(vec![1.0, -2.0, 0.3]);
         assert!(cache
-            .regularised_direction(&inertia, &steep, ADAPTIVE_MU_CAP, &mut stats)
+            .regularised_direction(&inertia, &steep, ADAPTIVE_MU_CAP, MODIFIED, &mut stats)
             .is_none());
         // The ladder climbs through failed attempts instead (on diag(1, 1, −½), so that a rung
         // is clear of the boundary).
-        cache.modification = Modification::Shift;
         let last = cache.pattern.as_ref().unwrap().diagonal[2] as usize;
         cache.values[last] = -0.5;
         let mut stats = StepStats::default();
         assert!(cache
-            .regularised_direction(&inertia, &g, MU_LAST, &mut stats)
+            .regularised_direction(&inertia, &g, MU_LAST, Modification::Shift, &mut stats)
             .is_some());
         // 0, 1e-8, …, 1e-1 fail (the shift μ max(Hᵢᵢ/mᵢ) mᵢ = μ must exceed ½); 1 works.
         assert_eq!(stats.numeric_factorizations, 10);
