@@ -1511,6 +1511,44 @@ fn exact_climbs_the_ladder_where_the_modified_factor_is_rejected() {
     );
 }
 
+/// `adaptive` under the default modified Cholesky: a step the trust region hands back takes
+/// its directions from the shift ladder for the rest of it, not from the modified factor (with
+/// the modified factor there `cloth-sphere` from 1 mm higher reached the cap; README,
+/// *Choosing the default*). On `stiff-cloth-1000` step 1 is handed over and back: some
+/// iteration after its last trust-region one is solved on a rung of the ladder below the
+/// modified pivot (a relative shift in `(0, 10⁻²)`, which a modified factor never records —
+/// it records `0` or its pivot `10⁻²`), and no iteration before it is.
+#[test]
+fn a_step_handed_back_by_the_trust_region_climbs_the_shift_ladder() {
+    use optistep::scene::{builtin, Scene};
+    use optistep::solver::{IterationRecord, Modification};
+    let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+    assert_eq!(scene.solver.modification, Modification::ModifiedCholesky);
+    scene.solver.record_history = true;
+    let mut sim = scene.simulation().unwrap();
+    let s = sim.step().unwrap();
+    assert_converged_descending(&s);
+    let last = s
+        .history
+        .iter()
+        .rposition(|r| r.trust_region.is_some())
+        .expect("step 1 is handed over to the trust region");
+    // Strictly below the modified pivot, so that the ladder's own 1e-2 rung does not count.
+    let rung = |r: &IterationRecord| r.shift > 0.0 && r.shift < 0.999e-2;
+    let before = s.history[..=last].iter().filter(|r| rung(r)).count();
+    let after = s.history[last + 1..].iter().filter(|r| rung(r)).count();
+    eprintln!(
+        "{} iterations, the last trust-region one {}; ladder rungs below 1e-2: {before} before, {after} after",
+        s.newton_iterations,
+        last + 1
+    );
+    assert_eq!(before, 0, "a ladder rung before the hand-back");
+    assert!(
+        after > 0,
+        "no iteration after the hand-back climbed the ladder"
+    );
+}
+
 /// `adaptive` under the default modified Cholesky: once a step's modified direction has been
 /// rejected, the step's later iterations before the hand-over skip the modified attempt — the
 /// unshifted one fails, the projected Hessian gives the direction, two factorisations instead
