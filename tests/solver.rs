@@ -1514,7 +1514,7 @@ fn exact_climbs_the_ladder_where_the_modified_factor_is_rejected() {
 /// `adaptive` under the default modified Cholesky: a step the trust region hands back takes
 /// its directions from the shift ladder for the rest of it, not from the modified factor (with
 /// the modified factor there `cloth-sphere` from 1 mm higher reached the cap; README,
-/// *Choosing the default*). On `stiff-cloth-1000` step 1 is handed over and back: some
+/// *Choosing the default*). On `stiff-cloth-1000`, step 1 is handed over and back: some
 /// iteration after its last trust-region one is solved on a rung of the ladder below the
 /// modified pivot (a relative shift in `(0, 10⁻²)`, which a modified factor never records —
 /// it records `0` or its pivot `10⁻²`), and no iteration before it is.
