@@ -544,6 +544,19 @@ impl NewtonCache {
         (dhd > 0.0 && gd < 0.0 && alpha > 1.0).then(|| d * alpha)
     }
 
+    /// `H d = −∇g` with `H` neither shifted nor modified (one factorisation): `None` where it
+    /// does not factorise or its direction does not descend. The ladder of
+    /// [`NewtonCache::regularised_direction`] stopped before its first rung.
+    pub(crate) fn unshifted_direction(
+        &mut self,
+        inertia: &[f64],
+        grad: &DVector<f64>,
+        stats: &mut StepStats,
+    ) -> Option<DVector<f64>> {
+        self.last_mu = 0.0;
+        self.regularised_direction(inertia, grad, 0.0, Modification::Shift, stats)
+    }
+
     /// [`NewtonCache::regularised_direction`] up to the largest μ (under
     /// [`Modification::ModifiedCholesky`], the shift ladder where the modified factor is
     /// rejected), then the mass-scaled gradient direction `−c h² M⁻¹ ∇g`: always a descent
@@ -816,14 +829,15 @@ impl<'c> Newton<'c> {
         let plain = |d| Ok((d, None, false));
         match strategy {
             HessianStrategy::Adaptive => {
-                let cap =
+                // After a rejected modified factor, the unshifted attempt alone before projecting.
+                let direct =
                     if cache.modified_rejected && modification == Modification::ModifiedCholesky {
-                        cache.last_mu = 0.0;
-                        0.0
+                        cache.unshifted_direction(ip.inertia(), grad, stats)
                     } else {
-                        ADAPTIVE_MU_CAP
+                        let cap = ADAPTIVE_MU_CAP;
+                        cache.regularised_direction(ip.inertia(), grad, cap, modification, stats)
                     };
-                match cache.regularised_direction(ip.inertia(), grad, cap, modification, stats) {
+                match direct {
                     Some(d) => plain(d),
                     None => {
                         // Too indefinite for a small shift: this iteration uses the projected
@@ -834,10 +848,8 @@ impl<'c> Newton<'c> {
                 }
             }
             HessianStrategy::Progressive => {
-                // Unshifted: μ = 0 only.
-                cache.last_mu = 0.0;
                 let exact = if try_exact {
-                    cache.regularised_direction(ip.inertia(), grad, 0.0, modification, stats)
+                    cache.unshifted_direction(ip.inertia(), grad, stats)
                 } else {
                     None
                 };
