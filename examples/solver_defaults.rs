@@ -15,8 +15,12 @@
 //!
 //! `SKIP_STABILITY=1` in the environment leaves out the stability suite (for counting
 //! iterations on a few scenes); `OWN_CAP=1` keeps each scene's own iteration cap
-//! (`cloth-sphere` sets 200: some of its drop heights need more than 100 at step 12). Per step it also reports triangular solves and inner (CG)
-//! iterations, where the trust region's cost goes.
+//! (`cloth-sphere` sets 200: some of its drop heights need more than 100 at step 12);
+//! `LONG_STEPS=N` prints every step of more than N iterations to standard error with one letter
+//! per iteration (`t` trust region, `b` cut by the collision bound, `1` full step, `h` α ≥ ½,
+//! `q` shorter), which shows where a variant's long steps spend their iterations. Per step it
+//! also reports triangular solves and inner (CG) iterations, where the trust region's cost
+//! goes.
 //!
 //! Variants are `[solver]` settings written as `hessian[+key=value…]`, e.g.
 //! `adaptive`, `projected`, `levenberg-marquardt`, `trust-region+preconditioner=shifted`,
@@ -31,12 +35,27 @@
 
 use optistep::integrator::Method;
 use optistep::scene::{Scene, SolverKeys};
-use optistep::solver::{SolverSettings, StepStatus};
+use optistep::solver::{IterationRecord, SolverSettings, StepStatus};
 use optistep::study::stability;
 use std::time::Instant;
 
 #[path = "support/height.rs"]
 mod height;
+
+/// One letter per iteration of a step: `t` a trust-region direction, `b` a step the collision
+/// bound (or `max_step`) cut short, else the accepted step length — `1` full, `h` ≥ ½, `q` less.
+fn iteration_pattern(history: &[IterationRecord]) -> String {
+    history
+        .iter()
+        .map(|r| match r {
+            r if r.trust_region.is_some() => 't',
+            r if r.step_bound < 1.0 => 'b',
+            r if r.step_length >= 1.0 => '1',
+            r if r.step_length >= 0.5 => 'h',
+            _ => 'q',
+        })
+        .collect()
+}
 
 /// A scene of the comparison: a built-in, maybe at another resolution, and with `@dy` (metres)
 /// every node raised by `dy` — the same scene from another height, for an ensemble.
@@ -136,6 +155,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "gap/d̂",
         "|∇g| end"
     );
+    let long_steps: Option<usize> = match std::env::var("LONG_STEPS") {
+        Ok(n) => Some(
+            n.parse()
+                .map_err(|e| format!("LONG_STEPS: not a count of iterations ({e})"))?,
+        ),
+        Err(_) => None,
+    };
     for v in &variants {
         let mut total = 0.0;
         let mut failed = Vec::new();
@@ -143,6 +169,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut s = scene(name)?;
             // The default cap for all; the scene's own tolerance.
             s.solver = variant(v, &s.solver)?;
+            s.solver.record_history |= long_steps.is_some();
             if std::env::var_os("OWN_CAP").is_none() {
                 s.solver.max_iterations = SolverSettings::default().max_iterations;
             }
@@ -165,6 +192,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         solves += st.solves;
                         inner += st.inner_iterations;
                         worst = worst.max(st.newton_iterations);
+                        if long_steps.is_some_and(|n| st.newton_iterations > n) {
+                            eprintln!(
+                                "{name} step {}: {} its, {} fact, {} stiffenings  {}",
+                                st.step,
+                                st.newton_iterations,
+                                st.numeric_factorizations,
+                                st.stiffenings,
+                                iteration_pattern(&st.history)
+                            );
+                        }
                         last_gradient.push(st.gradient_residual);
                         if let StepStatus::Unconverged(why) = &st.status {
                             outcome = format!("step {} unconverged: {why}", st.step);
