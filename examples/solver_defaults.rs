@@ -115,6 +115,7 @@ fn variant(
             "inner_tolerance" => keys.inner_tolerance = Some(v.parse()?),
             "reuse_factor" => keys.reuse_factor = Some(v.parse()?),
             "trust_region_after" => keys.trust_region_after = Some(v.parse()?),
+            "nonmonotone" => keys.nonmonotone = Some(v.parse()?),
             "line_search" => keys.line_search = Some(v.into()),
             _ => return Err(format!("`{k}`: not a key this sweep sets").into()),
         }

@@ -1217,6 +1217,16 @@ fn every_setting_has_a_validated_flag() {
             "--trust-region-after: must be >= 0",
         ),
         (
+            "--nonmonotone",
+            "1.5",
+            "--nonmonotone: the weight of the non-monotone average must be in [0, 1], got 1.5",
+        ),
+        (
+            "--nonmonotone",
+            "NaN",
+            "--nonmonotone: the weight of the non-monotone average must be in [0, 1], got NaN",
+        ),
+        (
             "--preconditioner",
             "ilu",
             "--preconditioner: unknown preconditioner `ilu`",

@@ -439,11 +439,14 @@ fn total(
 }
 
 /// A step converged and `g` never rose over its accepted iterates (robust Armijo may accept a
-/// change below round-off, 1e-12 |g|).
+/// change below round-off, 1e-12 |g|) — except in the tail a stalled trust region handed back,
+/// where the default non-monotone test lets it rise, but never above Zhang and Hager's
+/// average of the tail's values ([`below_the_tail_average`]).
 fn assert_converged_descending(s: &optistep::solver::StepStats) {
     assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
     let e: Vec<f64> = s.history.iter().map(|r| r.energy).collect();
-    let rose = e
+    let tail = handed_back_tail(&s.history).unwrap_or(e.len());
+    let rose = e[..tail]
         .windows(2)
         .map(|w| w[1] - w[0])
         .fold(f64::NEG_INFINITY, f64::max);
@@ -452,6 +455,39 @@ fn assert_converged_descending(s: &optistep::solver::StepStats) {
         "g rose by {rose:e} in step {}",
         s.step
     );
+    below_the_tail_average(&s.history, SolverSettings::default().nonmonotone);
+}
+
+/// Where the iterations a stalled trust region handed back begin: after the last trust-region
+/// one (`None` if the step had none, or ended on one).
+fn handed_back_tail(history: &[optistep::solver::IterationRecord]) -> Option<usize> {
+    let last = history.iter().rposition(|r| r.trust_region.is_some())?;
+    (last + 1 < history.len()).then_some(last + 1)
+}
+
+/// Every `g` of the handed-back tail lies below Zhang and Hager's average of the tail's
+/// values before it, `C ← (η Q C + g) / (η Q + 1)`, `Q ← η Q + 1`, from `C = g` where the tail
+/// began (1e-12 |g| of round-off allowed). Returns how many rose from their predecessor.
+fn below_the_tail_average(history: &[optistep::solver::IterationRecord], eta: f64) -> usize {
+    let Some(start) = handed_back_tail(history) else {
+        return 0;
+    };
+    let (mut c, mut q) = (history[start - 1].energy, 1.0);
+    let mut previous = c;
+    let mut rises = 0;
+    for r in &history[start..] {
+        let g = r.energy;
+        assert!(
+            g <= c + 1e-12 * c.abs(),
+            "g = {g} above the tail's average {c}"
+        );
+        rises += usize::from(g > previous);
+        previous = g;
+        let q1 = eta * q + 1.0;
+        c = (eta * q * c + g) / q1;
+        q = q1;
+    }
+    rises
 }
 
 /// `progressive` never shifts: on a buckling cloth (compressed springs, an indefinite true
@@ -1579,4 +1615,53 @@ fn adaptive_skips_the_modified_attempt_after_a_rejection_in_the_step() {
         skipped > 0,
         "no rejection was followed by a skip: the case no longer exercises it"
     );
+}
+
+/// `nonmonotone`: the benchmark cloth's buckling step at N = 64 (step 30) is handed back by its
+/// stalled trust region to line-search Newton, whose steps follow a curved valley. In that tail
+/// every accepted `g` stays below Zhang and Hager's average of the tail's values (recomputed
+/// here from the history), some rise from their predecessor (the relaxed test is used), the
+/// step takes fewer iterations than under the monotone test, and both end at the same minimiser.
+#[test]
+fn the_nonmonotone_tail_stays_below_its_average_and_ends_at_the_same_minimiser() {
+    let run = |eta: f64| {
+        let mut scene =
+            optistep::scene::Scene::parse(optistep::scene::builtin("bench-cloth").unwrap())
+                .unwrap();
+        scene.set_resolution(64).unwrap();
+        scene.solver.nonmonotone = eta;
+        scene.solver.record_history = true;
+        let mut sim = scene.simulation().unwrap();
+        for _ in 1..30 {
+            sim.step().unwrap();
+        }
+        let before = sim.system().positions.clone();
+        let stats = sim.step().unwrap();
+        assert_ne!(stats.criterion, Criterion::None, "η = {eta}: converged");
+        (before, stats, sim.system().positions.clone())
+    };
+    let (start, relaxed, x) = run(0.85);
+    let (start_monotone, monotone, x_monotone) = run(0.0);
+    assert_eq!(
+        start, start_monotone,
+        "the steps before 30 take no tail, so both runs reach it from the same state"
+    );
+    let tail = handed_back_tail(&relaxed.history).expect("a handed-back tail");
+    let length = relaxed.history.len() - tail;
+    assert!(length >= 10, "a tail of {length} iterations");
+    let rises = below_the_tail_average(&relaxed.history, 0.85);
+    assert!(
+        rises > 0,
+        "no iterate of the tail rose: the monotone test in effect"
+    );
+    assert!(
+        relaxed.newton_iterations < monotone.newton_iterations,
+        "{} iterations against the monotone {}",
+        relaxed.newton_iterations,
+        monotone.newton_iterations
+    );
+    // Both stop once the Newton step is below tolerance · h = 1e-5 m/s · 1/60 s ≈ 1.7e-7 m: the
+    // two answers agree within a few such steps (measured: 5e-9 m).
+    let d = common::max_diff(&x, &x_monotone);
+    assert!(d < 1e-6, "the minimisers differ by {d:e} m");
 }

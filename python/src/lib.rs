@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The keyword arguments a scene takes, the scene-file key each sets, and what it must be.
-const KEYWORDS: [(&str, &str, Kind); 16] = [
+const KEYWORDS: [(&str, &str, Kind); 17] = [
     ("dt", "integrator.dt", Kind::Number),
     ("steps", "integrator.steps", Kind::Integer),
     ("method", "integrator.method", Kind::Text),
@@ -34,6 +34,7 @@ const KEYWORDS: [(&str, &str, Kind); 16] = [
         "solver.trust_region_after",
         Kind::Integer,
     ),
+    ("nonmonotone", "solver.nonmonotone", Kind::Number),
     ("preconditioner", "solver.preconditioner", Kind::Text),
     (
         "preconditioner_precision",
@@ -84,6 +85,7 @@ fn apply(scene: &mut Scene, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<(
                     let v: f64 = value.extract().map_err(|_| wrong("a number"))?;
                     match name {
                         "dt" => integrator.dt = Some(v),
+                        "nonmonotone" => solver.nonmonotone = Some(v),
                         _ => solver.tolerance = Some(v),
                     }
                 }
@@ -529,7 +531,7 @@ impl PyScene {
     /// A built-in scene by name (see `optistep.scenes()`) or a TOML scene file by path; files a
     /// scene names (meshes) are relative to its folder. Keyword arguments override its settings
     /// as the command line's flags do: `dt`, `steps`, `method`, `line_search`, `hessian`,
-    /// `tolerance`, `max_iterations`, `trust_region_after`, `preconditioner`,
+    /// `tolerance`, `max_iterations`, `trust_region_after`, `nonmonotone`, `preconditioner`,
     /// `preconditioner_precision`, `tension`, `modification`, `fallback`, `on_unconverged`,
     /// `saddles`, `resolution`.
     #[staticmethod]

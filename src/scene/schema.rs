@@ -151,6 +151,8 @@ pub struct SolverKeys {
     pub reuse_factor: Option<i64>,
     /// `trust_region_after` (adaptive)
     pub trust_region_after: Option<i64>,
+    /// `nonmonotone` (adaptive)
+    pub nonmonotone: Option<f64>,
     /// `preconditioner` (trust-region)
     pub preconditioner: Option<String>,
     /// `preconditioner_precision` (trust-region)
@@ -515,6 +517,9 @@ impl SolverKeys {
         }
         if let Some(n) = self.trust_region_after {
             s.trust_region_after = Some(non_negative("solver.trust_region_after", n)?);
+        }
+        if let Some(eta) = self.nonmonotone {
+            s.nonmonotone = eta;
         }
         if let Some(n) = self.reuse_factor {
             s.reuse_factor = non_negative("solver.reuse_factor", n)?;

@@ -100,9 +100,45 @@ fn trial(y: &DVector<f64>, d: &DVector<f64>, alpha: f64) -> DVector<f64> {
 pub(crate) struct Start<'a> {
     pub y: &'a DVector<f64>,
     pub cost: f64,
+    /// the value robust Armijo's sufficient decrease is measured from: `cost`, or a
+    /// non-monotone reference above it ([`Nonmonotone`]); argmin's searches use `cost`
+    pub reference: f64,
     pub grad: &'a DVector<f64>,
     pub d: &'a DVector<f64>,
     pub alpha_max: f64,
+}
+
+/// Zhang and Hager's non-monotone reference for the Armijo test (*A nonmonotone line search
+/// technique and its application to unconstrained optimization*, SIAM J. Optim. 14(4), 2004):
+/// a weighted average of the `g` values accepted so far,
+///
+/// `C₀ = g₀, Q₀ = 1;  Q_{k+1} = η Q_k + 1,  C_{k+1} = (η Q_k C_k + g_{k+1}) / Q_{k+1}`,
+///
+/// so `η = 0` is the monotone test and `η = 1` compares with the mean of every accepted value.
+/// Each accepted `g_{k+1} ≤ C_k` keeps `g_{k+1} ≤ C_{k+1} ≤ C_k`: the reference never rises.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Nonmonotone {
+    c: f64,
+    q: f64,
+}
+
+impl Nonmonotone {
+    /// The reference at the first iterate, `g₀`.
+    pub fn new(cost: f64) -> Self {
+        Self { c: cost, q: 1.0 }
+    }
+
+    /// `C_k`, the value the Armijo test compares with.
+    pub fn value(&self) -> f64 {
+        self.c
+    }
+
+    /// Takes in the accepted iterate's `g`, weighting the history by `eta`.
+    pub fn update(&mut self, cost: f64, eta: f64) {
+        let q = eta * self.q + 1.0;
+        self.c = (eta * self.q * self.c + cost) / q;
+        self.q = q;
+    }
 }
 
 /// Searches along `d` from `y`, first trying `alpha_max`.
@@ -115,6 +151,7 @@ pub(crate) fn search(
     let Start {
         y,
         cost,
+        reference,
         grad,
         d,
         alpha_max,
@@ -122,14 +159,14 @@ pub(crate) fn search(
     let before = ip.counters();
     let result = match kind {
         LineSearchKind::None => full_step(ip, y, d, alpha_max),
-        LineSearchKind::RobustArmijo => robust_armijo(ip, y, cost, grad, d, alpha_max),
+        LineSearchKind::RobustArmijo => robust_armijo(ip, y, cost, reference, grad, d, alpha_max),
         LineSearchKind::Backtracking | LineSearchKind::MoreThuente | LineSearchKind::HagerZhang => {
             match argmin_search(kind, ip, y, cost, grad, d, alpha_max) {
                 // A decrease below round-off is luck, not progress: treat it as a failure.
                 Some(a) if a.cost.is_finite() && cost - a.cost > noise(cost, a.cost) => Ok(a),
                 _ => {
                     stats.line_search_failures += 1;
-                    robust_armijo(ip, y, cost, grad, d, alpha_max)
+                    robust_armijo(ip, y, cost, cost, grad, d, alpha_max)
                 }
             }
         }
@@ -173,10 +210,14 @@ fn full_step(
     Err("every trial point had a non-finite energy".into())
 }
 
+/// Armijo backtracking by halvings from `alpha_max`: accepts `g(y + αd) ≤ reference + c α
+/// ∇gᵀd` when that is resolved against `reference` (the monotone test at `reference = cost`),
+/// or a change below round-off that the directional derivative proves a decrease from `cost`.
 fn robust_armijo(
     ip: &IncrementalPotential,
     y: &DVector<f64>,
     cost: f64,
+    reference: f64,
     grad: &DVector<f64>,
     d: &DVector<f64>,
     alpha_max: f64,
@@ -187,8 +228,8 @@ fn robust_armijo(
         let t = trial(y, d, alpha);
         let c = evaluate(ip, &t);
         if c.is_finite() {
-            let resolved = cost - c > noise(cost, c);
-            if resolved && c <= cost + ARMIJO_C * alpha * slope {
+            let resolved = reference - c > noise(reference, c);
+            if resolved && c <= reference + ARMIJO_C * alpha * slope {
                 return Ok(Accepted {
                     y: t,
                     cost: c,
@@ -329,28 +370,93 @@ mod tests {
     fn an_unresolved_uphill_step_is_rejected() {
         let (a, kappa) = (-1e-8, 1e-7);
         let e = Offset { c: 1e6, a, kappa };
+        along_the_first_axis(&e, |ip, y, cost, grad, d| {
+            assert!(grad.dot(d) < 0.0, "a descent direction");
+            // The full step is uphill in exact arithmetic but invisible in f64.
+            let up = 0.5 * kappa + a;
+            assert!(up > 0.0 && up < noise(cost, cost));
+            let accepted = robust_armijo(ip, y, cost, cost, grad, d, 1.0).unwrap();
+            assert!(
+                accepted.alpha < 2.0 * a.abs() / kappa,
+                "accepted α = {}",
+                accepted.alpha
+            );
+            assert_eq!(accepted.alpha, 0.125);
+            // And the accepted point is lower in exact arithmetic.
+            let t = accepted.alpha;
+            assert!(a * t + 0.5 * kappa * t * t < 0.0);
+        });
+    }
+
+    /// Runs `check(ip, y, g(y), ∇g(y), d)` at `y = 0` along `d = e₀`, under a negligible
+    /// inertia (weight 1e30 s²): `g` is the energy alone.
+    fn along_the_first_axis(
+        e: &Offset,
+        check: impl FnOnce(&IncrementalPotential, &DVector<f64>, f64, &DVector<f64>, &DVector<f64>),
+    ) {
         let map = DofMap::new(&[false]);
         let x0 = [0.0; 3];
-        // Negligible inertia (weight 1e30 s²): g is the energy alone.
-        let ip = IncrementalPotential::new(&e, &map, &x0, &x0, &[1.0; 3], 1e30);
+        let ip = IncrementalPotential::new(e, &map, &x0, &x0, &[1.0; 3], 1e30);
         let y = DVector::zeros(3);
         let mut grad = DVector::zeros(3);
         ip.gradient_into(y.as_slice(), grad.as_mut_slice());
         let cost = ip.value(y.as_slice());
         let d = DVector::from_vec(vec![1.0, 0.0, 0.0]);
-        assert!(grad.dot(&d) < 0.0, "a descent direction");
-        // The full step is uphill in exact arithmetic but invisible in f64.
-        let up = 0.5 * kappa + a;
-        assert!(up > 0.0 && up < noise(cost, cost));
-        let accepted = robust_armijo(&ip, &y, cost, &grad, &d, 1.0).unwrap();
-        assert!(
-            accepted.alpha < 2.0 * a.abs() / kappa,
-            "accepted α = {}",
-            accepted.alpha
-        );
-        assert_eq!(accepted.alpha, 0.125);
-        // And the accepted point is lower in exact arithmetic.
-        let t = accepted.alpha;
-        assert!(a * t + 0.5 * kappa * t * t < 0.0);
+        check(&ip, &y, cost, &grad, &d);
+    }
+
+    /// Zhang and Hager's average by hand: `η = 1` is the running mean, `η = 0` the last value,
+    /// and values that each stay below the reference keep it falling and above them.
+    #[test]
+    fn the_nonmonotone_reference_is_zhang_and_hagers_average() {
+        let mut mean = Nonmonotone::new(4.0);
+        mean.update(2.0, 1.0);
+        approx::assert_relative_eq!(mean.value(), 3.0, max_relative = 1e-15);
+        mean.update(0.0, 1.0);
+        approx::assert_relative_eq!(mean.value(), 2.0, max_relative = 1e-15);
+        let mut last = Nonmonotone::new(4.0);
+        last.update(2.5, 0.0);
+        approx::assert_relative_eq!(last.value(), 2.5, max_relative = 1e-15);
+        // η = 0.85: C₁ = (0.85·4 + 3)/1.85, then Q₁ = 1.85.
+        let mut r = Nonmonotone::new(4.0);
+        r.update(3.0, 0.85);
+        approx::assert_relative_eq!(r.value(), 6.4 / 1.85, max_relative = 1e-15);
+        // A sequence that rises between iterates but stays below the reference each time.
+        let mut r = Nonmonotone::new(10.0);
+        for g in [6.0, 7.0, 5.0, 5.9, 4.0, 4.5] {
+            let before = r.value();
+            assert!(g < before, "the sequence stays below its reference");
+            r.update(g, 0.85);
+            assert!(
+                g <= r.value() && r.value() <= before,
+                "{g}: {} after {before}",
+                r.value()
+            );
+        }
+    }
+
+    /// Against a reference above `g(y)`, robust Armijo takes a full step that rises from `g(y)`
+    /// but stays below the reference by the sufficient decrease; against `g(y)` itself (the
+    /// monotone test) it halves to a lower point.
+    #[test]
+    #[allow(clippy::float_cmp)] // α is a power of two, exactly
+    fn a_nonmonotone_reference_accepts_a_full_step_slightly_uphill() {
+        // g(α) = sα + ½κα² with κ = 2.2|s|: g(1) = 0.1|s| above g(0), g(½) = −0.225|s| below.
+        let (a, kappa) = (-1.0, 2.2);
+        let e = Offset { c: 0.0, a, kappa };
+        along_the_first_axis(&e, |ip, y, cost, grad, d| {
+            let up = a + 0.5 * kappa;
+            assert!(up > 0.0);
+            let monotone = robust_armijo(ip, y, cost, cost, grad, d, 1.0).unwrap();
+            assert_eq!(monotone.alpha, 0.5);
+            assert!(monotone.cost < cost);
+            // A reference 0.2|s| above g(0): the full step passes, 0.1|s| up.
+            let relaxed = robust_armijo(ip, y, cost, cost + 0.2, grad, d, 1.0).unwrap();
+            assert_eq!(relaxed.alpha, 1.0);
+            approx::assert_relative_eq!(relaxed.cost - cost, up, max_relative = 1e-12);
+            // A reference only 0.1|s| above: g(1) is not below it by c|s|, so it halves again.
+            let tight = robust_armijo(ip, y, cost, cost + up, grad, d, 1.0).unwrap();
+            assert_eq!(tight.alpha, 0.5);
+        });
     }
 }

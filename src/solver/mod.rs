@@ -516,6 +516,12 @@ pub struct SolverSettings {
     /// [`TRUST_REGION_AFTER`]; `Some(0)`: never. Only `adaptive` hands over: `Some(k > 0)`
     /// with another strategy is an error.
     pub trust_region_after: Option<usize>,
+    /// `adaptive`: after a stalled trust region hands a step back to line-search Newton, the
+    /// Armijo test compares with Zhang and Hager's average of the `g` values since, weighted
+    /// by this `η ∈ [0, 1]` (0: the monotone test; default 0.85). The tail of a step near a
+    /// buckling threshold follows a curved valley whose full Newton steps end slightly up its
+    /// wall, where the monotone test halves every second one.
+    pub nonmonotone: f64,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
     pub ordering: ordering::Ordering,
     /// the tension in the springs' geometric stiffness (default mixed)
@@ -558,6 +564,7 @@ impl Default for SolverSettings {
             warm_start: 0,
             reuse_factor: 0,
             trust_region_after: None,
+            nonmonotone: 0.85,
             preconditioner: Preconditioner::Exact,
             preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,
@@ -637,6 +644,15 @@ impl SolverSettings {
                 format!(
                     "hands `adaptive` over to the trust region; it does nothing with hessian = \"{}\"",
                     self.hessian.name()
+                ),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.nonmonotone) {
+            return bad(
+                "solver.nonmonotone",
+                format!(
+                    "the weight of the non-monotone average must be in [0, 1], got {}",
+                    Num(self.nonmonotone)
                 ),
             );
         }

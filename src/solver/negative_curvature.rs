@@ -239,6 +239,7 @@ pub(crate) fn escape_length(
         cost,
         grad,
         d: v,
+        reference: _,
         alpha_max,
     } = start;
     let slope = grad.dot(v);

@@ -678,6 +678,9 @@ pub struct Newton<'c> {
     carrying: bool,
     /// whether the terms were told to release their forces ([`MIXED_ITERATIONS`] reached)
     released: bool,
+    /// the Armijo test's reference since a stalled trust region's hand-back
+    /// ([`SolverSettings::nonmonotone`]); `None` before it, or when monotone
+    tail_reference: Option<line_search::Nonmonotone>,
 }
 
 /// Where a step of `adaptive` with `trust_region_after` stands.
@@ -757,6 +760,7 @@ impl<'c> Newton<'c> {
             handover_best: (f64::INFINITY, 0),
             carrying: settings.tension == super::Tension::Mixed,
             released: false,
+            tail_reference: None,
             outcome: None,
             start: Instant::now(),
             previous_step: None,
@@ -1105,6 +1109,7 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 let start = line_search::Start {
                     y: &y,
                     cost,
+                    reference: cost,
                     grad: &grad,
                     d: &v,
                     alpha_max: bound.min(cap),
@@ -1142,9 +1147,25 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             self.outcome = Some(Err(Failure::StepBound(alpha_max)));
             return Ok((state.param(y).cost(cost), None));
         }
+        // The buckled tail a stalled trust region hands back alternates α = 1 and ½ along a
+        // curved valley; its line search compares with Zhang and Hager's average of the tail's
+        // `g` instead of the current one, so a full step slightly up the valley's wall is taken.
+        if self.handover == Handover::Back
+            && self.settings.nonmonotone > 0.0
+            && self.tail_reference.is_none()
+        {
+            self.tail_reference = Some(line_search::Nonmonotone::new(cost));
+        }
+        let reference = match &self.tail_reference {
+            Some(r) if trust.is_none() && !levenberg && !chord_used && escape.is_none() => {
+                r.value().max(cost)
+            }
+            _ => cost,
+        };
         let start = line_search::Start {
             y: &y,
             cost,
+            reference,
             grad: &grad,
             d: &d,
             alpha_max,
@@ -1238,7 +1259,12 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 self.gradient = gradient;
                 // A term that stiffened at the new iterate changed g: its cost is recomputed
                 // and the convergence test starts over on the new potential.
+                if let Some(r) = &mut self.tail_reference {
+                    r.update(c_new, self.settings.nonmonotone);
+                }
                 let c_new = if ip.with_full(y_new.as_slice(), |x| ip.energy().stiffen(x)) {
+                    // A stiffened term changed g: the average restarts from the new value.
+                    self.tail_reference = None;
                     self.stats.stiffenings += 1;
                     self.step_converged = false;
                     self.gradient = None;

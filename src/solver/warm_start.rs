@@ -156,6 +156,7 @@ pub(crate) fn lbfgs(
             let start = Start {
                 y: &y,
                 cost,
+                reference: cost,
                 grad: &grad,
                 d: &d,
                 alpha_max,

@@ -103,6 +103,10 @@ pub struct Overrides {
     /// adaptive: trust-region directions after this many iterations in a step (0: never)
     #[arg(long = "trust-region-after", allow_negative_numbers = true)]
     pub trust_region_after: Option<i64>,
+    /// adaptive: weight in [0, 1] of the non-monotone Armijo average after a stalled trust
+    /// region's hand-back (0: monotone)
+    #[arg(long, allow_negative_numbers = true)]
+    pub nonmonotone: Option<f64>,
     /// trust-region: the factorised preconditioner (projected, shifted, exact)
     #[arg(long)]
     pub preconditioner: Option<String>,
@@ -194,6 +198,11 @@ impl Overrides {
                 o.trust_region_after.is_some(),
                 "--trust-region-after",
                 "solver.trust_region_after",
+            ),
+            (
+                o.nonmonotone.is_some(),
+                "--nonmonotone",
+                "solver.nonmonotone",
             ),
             (
                 o.preconditioner.is_some(),
@@ -298,6 +307,7 @@ fn apply(scene: &mut Scene, o: &Overrides) -> Result<(), scene::SceneError> {
         warm_start: o.warm_start,
         reuse_factor: o.reuse_factor,
         trust_region_after: o.trust_region_after,
+        nonmonotone: o.nonmonotone,
         preconditioner: o.preconditioner.clone(),
         preconditioner_precision: o.preconditioner_precision.clone(),
         ordering: o.ordering.clone(),
