@@ -439,9 +439,9 @@ fn total(
 }
 
 /// A step converged and `g` never rose over its accepted iterates (robust Armijo may accept a
-/// change below round-off, 1e-12 |g|) — except in the tail a stalled trust region handed back,
-/// where the default non-monotone test lets it rise, but never above Zhang and Hager's
-/// average of the tail's values ([`below_the_tail_average`]).
+/// change below round-off, 1e-12 |g|) — in the tail a stalled trust region handed back, never
+/// above Zhang and Hager's average of the tail's values at the default `nonmonotone`
+/// ([`below_the_tail_average`]; at η = 0, the default, that is the previous value).
 fn assert_converged_descending(s: &optistep::solver::StepStats) {
     assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
     let e: Vec<f64> = s.history.iter().map(|r| r.energy).collect();

@@ -7,7 +7,9 @@
 //! `ΔE ≈ 1e-16 |E|`. Every variant shrinks the step on a non-finite trial, and a failed argmin
 //! search is retried with robust Armijo (counted in [`StepStats::line_search_failures`]). An
 //! argmin search that "succeeds" with a decrease below round-off (`1e-12 |g|`, where backtracking
-//! accepts a tiny step by luck and Newton stalls) counts as failed too.
+//! accepts a tiny step by luck and Newton stalls) counts as failed too. Robust Armijo can also
+//! measure the sufficient decrease from Zhang and Hager's non-monotone average of earlier
+//! iterates' `g` ([`Nonmonotone`]) instead of from the current one.
 
 use super::{IncrementalPotential, StepStats};
 use argmin::core::{Executor, State, TerminationReason};

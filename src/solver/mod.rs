@@ -518,9 +518,12 @@ pub struct SolverSettings {
     pub trust_region_after: Option<usize>,
     /// `adaptive`: after a stalled trust region hands a step back to line-search Newton, the
     /// Armijo test compares with Zhang and Hager's average of the `g` values since, weighted
-    /// by this `η ∈ [0, 1]` (0: the monotone test; default 0.85). The tail of a step near a
-    /// buckling threshold follows a curved valley whose full Newton steps end slightly up its
-    /// wall, where the monotone test halves every second one.
+    /// by this `η ∈ [0, 1]` (default 0: the monotone test; `robust-armijo` only, the argmin
+    /// searches keep the monotone test). The tail of a buckling step without contact follows
+    /// a curved valley whose full Newton steps end slightly up its wall, where the monotone
+    /// test halves every second one and `η = 0.85` takes them; where contact shapes the tail
+    /// the steps it takes uphill are followed by many short ones (the README's *Choosing the
+    /// default*), so it is not the default.
     pub nonmonotone: f64,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
     pub ordering: ordering::Ordering,
@@ -564,7 +567,7 @@ impl Default for SolverSettings {
             warm_start: 0,
             reuse_factor: 0,
             trust_region_after: None,
-            nonmonotone: 0.85,
+            nonmonotone: 0.0,
             preconditioner: Preconditioner::Exact,
             preconditioner_precision: Precision::Single,
             ordering: ordering::Ordering::Amd,

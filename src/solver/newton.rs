@@ -1148,8 +1148,9 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
             return Ok((state.param(y).cost(cost), None));
         }
         // The buckled tail a stalled trust region hands back alternates α = 1 and ½ along a
-        // curved valley; its line search compares with Zhang and Hager's average of the tail's
-        // `g` instead of the current one, so a full step slightly up the valley's wall is taken.
+        // curved valley; with `nonmonotone > 0` its line search compares with Zhang and
+        // Hager's average of the tail's `g` instead of the current one, so a full step slightly
+        // up the valley's wall is taken.
         if self.handover == Handover::Back
             && self.settings.nonmonotone > 0.0
             && self.tail_reference.is_none()
@@ -1257,11 +1258,11 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
                 self.full_step = alpha >= 1.0;
                 self.previous_step = Some(&y_new - &y);
                 self.gradient = gradient;
-                // A term that stiffened at the new iterate changed g: its cost is recomputed
-                // and the convergence test starts over on the new potential.
                 if let Some(r) = &mut self.tail_reference {
                     r.update(c_new, self.settings.nonmonotone);
                 }
+                // A term that stiffened at the new iterate changed g: its cost is recomputed
+                // and the convergence test starts over on the new potential.
                 let c_new = if ip.with_full(y_new.as_slice(), |x| ip.energy().stiffen(x)) {
                     // A stiffened term changed g: the average restarts from the new value.
                     self.tail_reference = None;
