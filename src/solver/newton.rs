@@ -1157,10 +1157,11 @@ impl<'p, 'a> Solver<&'p IncrementalPotential<'a>, NewtonState> for Newton<'_> {
         {
             self.tail_reference = Some(line_search::Nonmonotone::new(cost));
         }
+        // The tail's directions are adaptive's (no trust region, escape or damping); only a
+        // chord step, whose failure sends the next iteration to a fresh factor, keeps the
+        // monotone test.
         let reference = match &self.tail_reference {
-            Some(r) if trust.is_none() && !levenberg && !chord_used && escape.is_none() => {
-                r.value().max(cost)
-            }
+            Some(r) if !chord_used => r.value().max(cost),
             _ => cost,
         };
         let start = line_search::Start {
