@@ -26,8 +26,9 @@
 //! `adaptive`, `projected`, `levenberg-marquardt`, `trust-region+preconditioner=shifted`,
 //! `projected+filter=absolute`. Scenes are `bench-32`, `bench-64`, `bench-81`,
 //! `stiff-cloth-1000`, `cloth-sphere-48`, `shell-sphere-48`, `tablecloth` (`bench-N`,
-//! `cloth-sphere-N` and `shell-sphere-N` at any resolution N), any other built-in by name,
-//! and any of them with every node raised by `dy` metres as `SCENE@dy`
+//! `cloth-sphere-N`, `shell-sphere-N` and `slack-sheet-N` at any resolution N), any other
+//! built-in by name, a scene file (`path/to/scene.toml`, held out of the choice), and any of
+//! them with every node raised by `dy` metres as `SCENE@dy`
 //! (`cloth-sphere-48@-0.001`): a cloth dropped onto a sphere is chaotic, 1 mm of height moves
 //! its iterations per step by 10–20 %, so compare variants over such an ensemble
 //! (`cloth-sphere-48@-0.001,cloth-sphere-48,cloth-sphere-48@0.001`). Hours on two cores for
@@ -68,9 +69,9 @@ fn scene(spec: &str) -> Result<Scene, Box<dyn std::error::Error>> {
 
 /// A built-in scene, maybe at another resolution.
 fn named_scene(name: &str) -> Result<Scene, Box<dyn std::error::Error>> {
-    // `bench-N`, `cloth-sphere-N`, `shell-sphere-N`: that scene at resolution N.
+    // `bench-N`, `cloth-sphere-N`, `shell-sphere-N`, `slack-sheet-N`: that scene at resolution N.
     let (base, resolution) = match name.rsplit_once('-') {
-        Some((base @ ("bench" | "cloth-sphere" | "shell-sphere"), r)) => (
+        Some((base @ ("bench" | "cloth-sphere" | "shell-sphere" | "slack-sheet"), r)) => (
             if base == "bench" { "bench-cloth" } else { base },
             Some(
                 r.parse::<usize>()
@@ -79,7 +80,14 @@ fn named_scene(name: &str) -> Result<Scene, Box<dyn std::error::Error>> {
         ),
         _ => (name, None),
     };
-    let mut s = Scene::builtin(base).ok_or(format!("no scene {base}"))??;
+    let mut s = if base.ends_with(".toml") {
+        // A scene file of your own: a new scene held out of the choice.
+        let path = std::path::Path::new(base);
+        let dir = path.parent().unwrap_or(std::path::Path::new("."));
+        Scene::from_bytes_in(&std::fs::read(path)?, dir)?
+    } else {
+        Scene::builtin(base).ok_or(format!("no scene {base}"))??
+    };
     if let Some(r) = resolution {
         s.set_resolution(r)?;
     }

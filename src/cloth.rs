@@ -39,6 +39,8 @@ pub enum Pinning {
     AllCorners,
     /// the whole of row 0
     Edge,
+    /// rows 0 and `N−1`: two opposite edges
+    Edges,
     /// these vertex indices
     Vertices(Vec<usize>),
 }
@@ -207,6 +209,10 @@ impl ClothSpec {
                 }
             }
             Pinning::Edge => (0..n).for_each(|i| pinned[index(i, 0)] = true),
+            Pinning::Edges => (0..n).for_each(|i| {
+                pinned[index(i, 0)] = true;
+                pinned[index(i, n - 1)] = true;
+            }),
             Pinning::Vertices(list) => list.iter().for_each(|&v| pinned[v] = true),
         }
         let spacing = self.size / (n - 1) as f64;
@@ -315,6 +321,26 @@ mod tests {
         assert!((c.system.masses.iter().sum::<f64>() - 1.0).abs() < 1e-14);
         let d = 0.5f64.hypot(0.5);
         assert!(c.springs.iter().any(|s| (s.rest_length - d).abs() < 1e-15));
+    }
+
+    /// `edges` pins the two opposite edges `z = 0` and `z = size` (rows 0 and `N − 1`), every
+    /// vertex of them and nothing else.
+    #[test]
+    fn opposite_edges_pin_rows_zero_and_last() {
+        let n = 4;
+        let c = ClothSpec {
+            resolution: n,
+            pinned: Pinning::Edges,
+            ..Default::default()
+        }
+        .build()
+        .unwrap();
+        for (v, &fixed) in c.system.fixed.iter().enumerate() {
+            let z = c.system.position(v).z;
+            let on_an_edge = z.abs() < 1e-12 || (z - 1.0).abs() < 1e-12;
+            assert_eq!(fixed, on_an_edge, "vertex {v} at z = {z}");
+        }
+        assert_eq!(c.system.fixed.iter().filter(|f| **f).count(), 2 * n);
     }
 
     #[test]

@@ -503,3 +503,102 @@ fn the_shift_ladder_variant_converges_the_buckling_benchmark_cloth() {
         "{err}"
     );
 }
+
+/// Whether `g = ‖x − x̂‖²_M / (2h²) + E(x)` (backward Euler) has a positive definite Hessian at
+/// the full positions `x`: its exact, primal Hessian (no carried stress) on the free DOFs
+/// factorises by Cholesky. The predictor drops out of the Hessian; each step sets the carried
+/// stress again.
+fn incremental_potential_is_convex_at(sim: &optistep::Simulation, x: &[f64]) -> bool {
+    use optistep::energy::Energy;
+    use optistep::solver::assembly::HessianPattern;
+    use optistep::solver::linear::{Parallelism, SparseCholesky};
+    let system = sim.system();
+    let dofs = optistep::model::DofMap::new(&system.fixed);
+    let h = sim.dt();
+    let inertia: Vec<f64> = dofs
+        .free_to_full
+        .iter()
+        .map(|&k| system.masses[k as usize / 3] / (h * h))
+        .collect();
+    let energy = sim.energy();
+    energy.carry_forces(false);
+    let n = dofs.free_len();
+    let pattern = HessianPattern::build(energy, x, &dofs.full_to_free, n);
+    let mut values = Vec::new();
+    assert!(pattern.assemble(
+        energy,
+        x,
+        &dofs.full_to_free,
+        optistep::energy::HessianMode::Exact,
+        &inertia,
+        &mut values,
+    ));
+    let mut chol = SparseCholesky::analyse(
+        n,
+        &pattern.col_ptr,
+        &pattern.row_idx,
+        Parallelism::Sequential,
+    )
+    .unwrap();
+    chol.factorize(&pattern.col_ptr, &pattern.row_idx, &values)
+}
+
+/// `slack-sheet` starts flat and 2 % compressed, a saddle of its first step's incremental
+/// potential (the Hessian there is indefinite: the compressed membrane's negative geometric
+/// stiffness out of the plane outweighs the inertia). Under the default settings (the scene
+/// sets its tolerance and a cap of 200) the first step leaves it: it converges, by `adaptive`
+/// itself, buckled out of its plane and at a point where the Hessian is positive definite — a
+/// minimiser, checked by a Cholesky factorisation of `g`'s Hessian assembled apart from the
+/// solver. A step that stops early does not pass: with a relative gradient test of 1e-2 step
+/// 1 ends after 68 iterations where the Hessian is still indefinite (tried 2026-12-24).
+#[test]
+fn the_slack_sheet_buckles_to_a_minimiser_under_the_defaults() {
+    let scene = Scene::parse(builtin("slack-sheet").unwrap()).unwrap();
+    let defaults = optistep::solver::SolverSettings {
+        tolerance: scene.solver.tolerance,
+        max_iterations: 200,
+        ..Default::default()
+    };
+    assert_eq!(scene.solver, defaults);
+    let mut sim = scene.simulation().unwrap();
+    let flat = sim.system().positions.clone();
+    assert!(
+        !incremental_potential_is_convex_at(&sim, &flat),
+        "the flat sheet should be a saddle"
+    );
+    let first = sim.step().unwrap();
+    assert_eq!(first.status, optistep::solver::StepStatus::Converged);
+    assert_eq!(first.fallbacks, 0);
+    let x1 = sim.system().positions.clone();
+    // Out of its plane: along some row (parallel to the clamped edges, away from the free
+    // ones) the heights spread over more than two steps of free fall, `2 g h²` — the sag a
+    // uniform load gives is even along a row (measured 2026-12-24: 1.9e-2 m at row 4).
+    let n = 32;
+    let g_h2 = 9.81 * sim.dt() * sim.dt();
+    let spread = (1..n - 1)
+        .map(|j| {
+            let y = |i: usize| x1[3 * (j * n + i) + 1];
+            let (lo, hi) = (4..n - 4).fold((f64::MAX, f64::MIN), |(lo, hi), i| {
+                (lo.min(y(i)), hi.max(y(i)))
+            });
+            hi - lo
+        })
+        .fold(0.0, f64::max);
+    assert!(spread > 2.0 * g_h2, "spread {spread:e} m, g h² {g_h2:e} m");
+    assert!(
+        incremental_potential_is_convex_at(&sim, &x1),
+        "step 1 ended where the Hessian is indefinite ({} iterations)",
+        first.newton_iterations
+    );
+    // Only the buckling step needs the scene's cap (measured: 136, the rest at most 53).
+    for _ in 1..scene.steps {
+        let s = sim.step().unwrap();
+        assert_eq!(s.status, optistep::solver::StepStatus::Converged);
+        assert!(
+            s.newton_iterations < 100,
+            "step {}: {}",
+            s.step,
+            s.newton_iterations
+        );
+    }
+}

@@ -240,8 +240,10 @@ pub trait Energy: Send + Sync {
     /// drops them for the rest of it, taking the primal forces' directions. [`Springs`] do: a
     /// compressed spring bent out of line is relieved, which only its primal tension knows. A
     /// [`Membrane`] keeps its stress: a stiff membrane's primal stress along a turning step is
-    /// the spurious stretch the mixed form exists to avoid, and its bending resists the
-    /// buckling. Default: nothing.
+    /// the spurious stretch the mixed form exists to avoid, in its compressed triangles too.
+    /// A membrane that buckles with weak bending (the `slack-sheet` scene) would gain from a
+    /// release; no rule yet tells the two apart (the README's *Held-out buckling without
+    /// contact*). Default: nothing.
     fn release_forces(&self) {}
 
     /// After each accepted Newton iterate `x + α dx` (full DOFs, `x` the previous iterate):

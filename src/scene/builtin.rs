@@ -1,7 +1,7 @@
 //! The built-in scenes, compiled into the binary.
 
 /// The built-in scenes: `(name, TOML source)`.
-pub const BUILTIN: [(&str, &str); 13] = [
+pub const BUILTIN: [(&str, &str); 14] = [
     ("cloth", include_str!("../../scenes/cloth.toml")),
     ("chain", include_str!("../../scenes/chain.toml")),
     (
@@ -33,6 +33,7 @@ pub const BUILTIN: [(&str, &str); 13] = [
     ("cloth-pile", include_str!("../../scenes/cloth-pile.toml")),
     ("drape", include_str!("../../scenes/drape.toml")),
     ("tablecloth", include_str!("../../scenes/tablecloth.toml")),
+    ("slack-sheet", include_str!("../../scenes/slack-sheet.toml")),
 ];
 
 /// The files the built-in scenes name, by name: `(name, contents)`.

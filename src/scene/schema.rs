@@ -576,6 +576,7 @@ impl RawCloth {
                 "corners" => Pinning::Corners,
                 "all-corners" => Pinning::AllCorners,
                 "edge" => Pinning::Edge,
+                "edges" => Pinning::Edges,
                 _ => {
                     return Err(crate::error::unknown_name(
                         "cloth.pinned",
@@ -586,6 +587,7 @@ impl RawCloth {
                             "corners",
                             "all-corners",
                             "edge",
+                            "edges",
                             "a list of vertex indices",
                         ],
                     )
