@@ -913,6 +913,39 @@ fn the_line_search_table_shows_where_the_newton_estimate_refused_a_test() {
     assert!(refused > 0, "no refused test in the table");
 }
 
+/// The line-search study crosses strategies and line searches under one scene's settings: a
+/// non-monotone weight is kept on the row where it acts (`adaptive`, `robust-armijo`) and
+/// dropped from the others, which the settings' own check would refuse — every row runs.
+#[test]
+fn the_line_search_study_keeps_the_nonmonotone_weight_only_where_it_acts() {
+    let d = dir("nonmonotone-study");
+    let o = optistep(&[
+        "study",
+        "line-search",
+        "chain",
+        "--nonmonotone",
+        "0.85",
+        "--hessians",
+        "adaptive,exact",
+        "--line-searches",
+        "robust-armijo,backtracking",
+        "--study-steps",
+        "2",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let rows: Vec<&str> = table
+        .lines()
+        .filter(|l| l.contains(" / ") && !l.starts_with("line search"))
+        .collect();
+    assert_eq!(rows.len(), 4, "{table}");
+    for row in rows {
+        assert!(row.trim_end().ends_with(" ok"), "{row}");
+    }
+}
+
 /// `--methods a,b` runs every method given, in the line-search and tolerance studies too.
 #[test]
 fn single_rule_studies_run_every_method_given() {
@@ -1255,6 +1288,28 @@ fn every_setting_has_a_validated_flag() {
         ]),
         "--trust-region-after: hands `adaptive` over to the trust region; it does nothing with hessian = \"exact\"",
     );
+    // A non-monotone weight that could never act, like a hand-over without `adaptive`.
+    for (flag, value, with) in [
+        ("--hessian", "exact", "hessian = \"exact\""),
+        (
+            "--trust-region-after",
+            "0",
+            "trust_region_after = 0 (no trust region to hand a step back)",
+        ),
+        (
+            "--line-search",
+            "backtracking",
+            "line_search = \"backtracking\"",
+        ),
+    ] {
+        assert_clear_error(
+            &optistep(&["run", "chain", flag, value, "--nonmonotone", "0.85"]),
+            &format!(
+                "--nonmonotone: acts in the robust-armijo tail `adaptive`'s stalled trust \
+                 region hands back; it does nothing with {with}"
+            ),
+        );
+    }
     assert_clear_error(
         &optistep(&["run", "chain", "--method", "newmark", "--beta", "0.7"]),
         "--beta: must be in (0, 0.5], got 0.7",

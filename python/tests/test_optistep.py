@@ -67,6 +67,8 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", hessian="projected", trust_region_after=3)
     with pytest.raises(ValueError, match=r"^nonmonotone: the weight of the non-monotone average must be in \[0, 1\], got 2$"):
         optistep.Scene.load("cloth", nonmonotone=2.0)
+    with pytest.raises(ValueError, match=r'^nonmonotone: acts in the robust-armijo tail .* it does nothing with hessian = "projected"$'):
+        optistep.Scene.load("cloth", hessian="projected", nonmonotone=0.85)
     with pytest.raises(ValueError, match=r"^preconditioner: unknown preconditioner `ilu`"):
         optistep.Scene.load("cloth", preconditioner="ilu")
     with pytest.raises(ValueError, match=r"^preconditioner_precision: unknown precision `half`"):

@@ -518,12 +518,13 @@ pub struct SolverSettings {
     pub trust_region_after: Option<usize>,
     /// `adaptive`: after a stalled trust region hands a step back to line-search Newton, the
     /// Armijo test compares with Zhang and Hager's average of the `g` values since, weighted
-    /// by this `η ∈ [0, 1]` (default 0: the monotone test; `robust-armijo` only, the argmin
-    /// searches keep the monotone test). The tail of a buckling step without contact follows
-    /// a curved valley whose full Newton steps end slightly up its wall, where the monotone
-    /// test halves every second one and `η = 0.85` takes them; where contact shapes the tail
-    /// the steps it takes uphill are followed by many short ones (the README's *Choosing the
-    /// default*), so it is not the default.
+    /// by this `η ∈ [0, 1]` (default 0: the monotone test; `robust-armijo` only). The tail of
+    /// a buckling step without contact follows a curved valley whose full Newton steps end
+    /// slightly up its wall, where the monotone test halves every second one and `η = 0.85`
+    /// takes them; where contact shapes the tail the steps it takes uphill are followed by many
+    /// short ones (the README's *Choosing the default*), so it is not the default. A weight
+    /// `> 0` where it cannot act — another strategy, `trust_region_after = 0`, another line
+    /// search — is an error.
     pub nonmonotone: f64,
     /// fill-reducing ordering of the factorisations (default approximate minimum degree)
     pub ordering: ordering::Ordering,
@@ -658,6 +659,26 @@ impl SolverSettings {
                     Num(self.nonmonotone)
                 ),
             );
+        }
+        // Like `trust_region_after`: a weight that could never act is an error, not a no-op.
+        if self.nonmonotone > 0.0 {
+            let inert = if self.hessian != HessianStrategy::Adaptive {
+                Some(format!("hessian = \"{}\"", self.hessian.name()))
+            } else if self.handover_after() == 0 {
+                Some("trust_region_after = 0 (no trust region to hand a step back)".into())
+            } else if self.line_search != LineSearchKind::RobustArmijo {
+                Some(format!("line_search = \"{}\"", self.line_search.name()))
+            } else {
+                None
+            };
+            if let Some(why) = inert {
+                return bad(
+                    "solver.nonmonotone",
+                    format!(
+                        "acts in the robust-armijo tail `adaptive`'s stalled trust region hands back; it does nothing with {why}"
+                    ),
+                );
+            }
         }
         if let Some(m) = self.max_step {
             if !(m.is_finite() && m > 0.0) {

@@ -589,7 +589,10 @@ pub struct LineSearchRun {
 }
 
 /// Every line search × Hessian strategy given, for `steps` steps of `method` at `dt` (each
-/// strategy alone: [`SolverSettings::fallback`] off).
+/// strategy alone: [`SolverSettings::fallback`] off). The settings only `adaptive` (and its
+/// robust-armijo tail) acts on — [`SolverSettings::trust_region_after`] and
+/// [`SolverSettings::nonmonotone`] — apply to the rows where they can act and are dropped from
+/// the others, which would otherwise be errors.
 pub fn line_search<E: fmt::Display>(
     build: &Builder<E>,
     method: Method,
@@ -602,14 +605,7 @@ pub fn line_search<E: fmt::Display>(
     let mut out = Vec::new();
     for &hessian in hessians {
         for &ls in line_searches {
-            let s = SolverSettings {
-                line_search: ls,
-                hessian,
-                record_history: true,
-                // Each row is one strategy's work: no second attempt with another.
-                fallback: None,
-                ..settings.clone()
-            };
+            let s = row_settings(settings, ls, hessian);
             let r = run(build, method, dt, &s, dt * steps as f64, 1);
             out.push(LineSearchRun {
                 method,
@@ -621,6 +617,32 @@ pub fn line_search<E: fmt::Display>(
         }
     }
     out
+}
+
+/// The settings of the line-search study's row `ls × hessian`: `settings` with that search
+/// and strategy, the history recorded, no fallback, and the settings only `adaptive` acts on
+/// kept where they act — `trust_region_after` with `adaptive`, `nonmonotone` where a trust
+/// region can hand a step back to `robust-armijo` — and dropped elsewhere.
+fn row_settings(
+    settings: &SolverSettings,
+    ls: LineSearchKind,
+    hessian: HessianStrategy,
+) -> SolverSettings {
+    let adaptive = hessian == HessianStrategy::Adaptive;
+    let s = SolverSettings {
+        line_search: ls,
+        hessian,
+        record_history: true,
+        // Each row is one strategy's work: no second attempt with another.
+        fallback: None,
+        trust_region_after: settings.trust_region_after.filter(|_| adaptive),
+        ..settings.clone()
+    };
+    let tail = s.handover_after() > 0 && ls == LineSearchKind::RobustArmijo;
+    SolverSettings {
+        nonmonotone: if tail { s.nonmonotone } else { 0.0 },
+        ..s
+    }
 }
 
 /// One point of a tolerance study.
@@ -706,5 +728,42 @@ mod tests {
         assert!(frame_schedule(1.0, 0.01, 7).is_err());
         assert_eq!(common_frames(1.0, &[0.01, 0.005, 0.0025], 10), 10);
         assert_eq!(common_frames(0.3, &[0.1, 0.05], 10), 3);
+    }
+
+    /// A row keeps `trust_region_after` and `nonmonotone` exactly where they act, and every
+    /// row's settings pass the check the simulation makes.
+    #[test]
+    fn study_rows_keep_adaptive_settings_where_they_act() {
+        let settings = SolverSettings {
+            trust_region_after: Some(6),
+            nonmonotone: 0.85,
+            ..Default::default()
+        };
+        for &ls in &LineSearchKind::ALL {
+            for &hessian in &HessianStrategy::ALL {
+                let s = row_settings(&settings, ls, hessian);
+                assert!(s.validate().is_ok(), "{ls:?} × {hessian:?}");
+                let adaptive = hessian == HessianStrategy::Adaptive;
+                assert_eq!(s.trust_region_after, adaptive.then_some(6));
+                let tail = adaptive && ls == LineSearchKind::RobustArmijo;
+                // Copied or zeroed, never computed: the bits say which.
+                let want: f64 = if tail { 0.85 } else { 0.0 };
+                assert_eq!(s.nonmonotone.to_bits(), want.to_bits());
+                assert!(s.record_history && s.fallback.is_none());
+            }
+        }
+        // No hand-over, no tail to act in.
+        let off = SolverSettings {
+            trust_region_after: Some(0),
+            ..settings
+        };
+        let s = row_settings(
+            &off,
+            LineSearchKind::RobustArmijo,
+            HessianStrategy::Adaptive,
+        );
+        assert_eq!(s.trust_region_after, Some(0));
+        assert_eq!(s.nonmonotone.to_bits(), 0.0f64.to_bits());
+        assert!(s.validate().is_ok());
     }
 }
