@@ -1,6 +1,7 @@
 //! Benchmarks on the benchmark cloth (`../shared/bench/README.md`): Hessian assembly, numeric
 //! factorisation (plain LLᵀ and the modified LDLᵀ), triangular solve and one full
-//! backward-Euler step, at several sizes.
+//! backward-Euler step, at several sizes; and the exact against the projected assembly of a
+//! buckled membrane with hinges (`slack-sheet` after its first step).
 //!
 //! `cargo bench` measures N = 32, 64, 81, 128, 256 (the full step up to 128); under
 //! `cargo test` (which runs every benchmark once) only N = 16 and 32, so they never rot.
@@ -129,5 +130,47 @@ fn kernels(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, kernels);
+/// The element Hessians' filter on a buckled membrane with hinges: `slack-sheet` after its
+/// first step (compressed and rotated triangles, bent hinges), exact against projected
+/// assembly — the projected one eigen-clamps every indefinite 6×6 membrane and 9×9 hinge block
+/// (both translation-free), the price `adaptive` pays at each projected iteration.
+fn projection(c: &mut Criterion) {
+    let mut scene = Scene::parse(builtin("slack-sheet").expect("built-in")).expect("valid");
+    if !full_run() {
+        scene.set_resolution(12).expect("valid resolution");
+    }
+    let energy = scene.energy().expect("valid");
+    let mut sim = scene.simulation().expect("valid");
+    sim.step().expect("step");
+    let x = sim.system().positions.clone();
+    let map = DofMap::new(&scene.system.fixed);
+    let inertia = vec![0.0; map.free_len()];
+    let pattern = HessianPattern::build(&energy, &x, &map.full_to_free, map.free_len());
+    let mut values = Vec::new();
+    let mut group = c.benchmark_group("slack-sheet");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(if full_run() { 5 } else { 1 }));
+    for (name, mode) in [
+        ("exact assembly", HessianMode::Exact),
+        ("projected assembly", HessianMode::Projected),
+    ] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                pattern.assemble(
+                    &energy,
+                    black_box(&x),
+                    &map.full_to_free,
+                    mode,
+                    &inertia,
+                    &mut values,
+                );
+                black_box(&values);
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, kernels, projection);
 criterion_main!(benches);
