@@ -596,6 +596,21 @@ impl SolverSettings {
         }
     }
 
+    /// Why [`SolverSettings::nonmonotone`] cannot act under these settings (the setting that
+    /// rules out a robust-armijo tail handed back by `adaptive`'s trust region), or `None`
+    /// where it can.
+    pub(crate) fn nonmonotone_inert(&self) -> Option<String> {
+        if self.hessian != HessianStrategy::Adaptive {
+            Some(format!("hessian = \"{}\"", self.hessian.name()))
+        } else if self.handover_after() == 0 {
+            Some("trust_region_after = 0 (no trust region to hand a step back)".into())
+        } else if self.line_search != LineSearchKind::RobustArmijo {
+            Some(format!("line_search = \"{}\"", self.line_search.name()))
+        } else {
+            None
+        }
+    }
+
     /// Checks every field, naming the first bad one.
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |setting: &str, problem: String| {
@@ -662,16 +677,7 @@ impl SolverSettings {
         }
         // Like `trust_region_after`: a weight that could never act is an error, not a no-op.
         if self.nonmonotone > 0.0 {
-            let inert = if self.hessian != HessianStrategy::Adaptive {
-                Some(format!("hessian = \"{}\"", self.hessian.name()))
-            } else if self.handover_after() == 0 {
-                Some("trust_region_after = 0 (no trust region to hand a step back)".into())
-            } else if self.line_search != LineSearchKind::RobustArmijo {
-                Some(format!("line_search = \"{}\"", self.line_search.name()))
-            } else {
-                None
-            };
-            if let Some(why) = inert {
+            if let Some(why) = self.nonmonotone_inert() {
                 return bad(
                     "solver.nonmonotone",
                     format!(

@@ -638,9 +638,11 @@ fn row_settings(
         trust_region_after: settings.trust_region_after.filter(|_| adaptive),
         ..settings.clone()
     };
-    let tail = s.handover_after() > 0 && ls == LineSearchKind::RobustArmijo;
     SolverSettings {
-        nonmonotone: if tail { s.nonmonotone } else { 0.0 },
+        nonmonotone: match s.nonmonotone_inert() {
+            None => s.nonmonotone,
+            Some(_) => 0.0,
+        },
         ..s
     }
 }
