@@ -1586,34 +1586,35 @@ fn a_step_handed_back_by_the_trust_region_climbs_the_shift_ladder() {
 }
 
 /// `adaptive` under the default modified Cholesky: once a step's modified direction has been
-/// rejected, the step's later iterations before the hand-over skip the modified attempt — the
-/// unshifted one fails, the projected Hessian gives the direction, two factorisations instead
-/// of three. Checked on `cloth-sphere` at 16², whose wrap steps reject it at almost every
-/// early iteration: no early iteration after a rejection takes three, and some take two (what
-/// the skip saves at N = 48 is measured in the README, *Choosing the default*).
+/// rejected, the step's later iterations before the hand-over project at once — no exact
+/// Hessian, no attempt on it: one factorisation (the projected Hessian's, positive definite)
+/// instead of the failed attempt and the projected one. Checked on `cloth-sphere` at 16²,
+/// whose wrap steps reject it at almost every early iteration: every early iteration after a
+/// rejection takes exactly one, and there are such iterations (what this saves at N = 48 is
+/// measured in the README, *Choosing the default*).
 #[test]
-fn adaptive_skips_the_modified_attempt_after_a_rejection_in_the_step() {
+fn adaptive_projects_at_once_after_a_rejection_in_the_step() {
     use optistep::scene::{builtin, Scene};
     let mut scene = Scene::parse(builtin("cloth-sphere").unwrap()).unwrap();
     scene.set_resolution(16).unwrap();
     scene.solver.record_history = true;
     let k = scene.solver.handover_after();
     let mut sim = scene.simulation().unwrap();
-    let mut skipped = 0;
+    let mut projected = 0;
     for _ in 0..30 {
         let s = sim.step().unwrap();
         let early = &s.history[..s.history.len().min(k)];
         // A rejection: the failed attempt, the rejected modified factor, the projected one.
         if let Some(first) = early.iter().position(|r| r.factorizations == 3) {
             for r in &early[first + 1..] {
-                assert!(r.factorizations <= 2, "step {}: {r:?}", s.step);
-                skipped += usize::from(r.factorizations == 2);
+                assert_eq!(r.factorizations, 1, "step {}: {r:?}", s.step);
+                projected += 1;
             }
         }
     }
     assert!(
-        skipped > 0,
-        "no rejection was followed by a skip: the case no longer exercises it"
+        projected > 0,
+        "no rejection was followed by an early iteration: the case no longer exercises it"
     );
 }
 

@@ -824,7 +824,16 @@ impl<'c> Newton<'c> {
         let strategy = self.strategy();
         let modification = self.modification();
         let (cache, settings, stats) = (&mut *self.cache, &self.settings, &mut self.stats);
-        let try_exact = !(settings.hessian == HessianStrategy::Progressive && cache.exact_failed);
+        // Once a modified factor of this step was rejected, `adaptive` projects at once for the
+        // rest of the step before the hand-over: neither the exact Hessian's assembly nor its
+        // attempt, which almost always fails again there (README *Choosing the default*: as
+        // many iterations to within a few per cent, fewer factorisations on every scene).
+        let project_at_once = strategy == HessianStrategy::Adaptive
+            && modification == Modification::ModifiedCholesky
+            && cache.modified_rejected;
+        let progressive_projects =
+            settings.hessian == HessianStrategy::Progressive && cache.exact_failed;
+        let try_exact = !(progressive_projects || project_at_once);
         if try_exact {
             cache.assemble(ip, y, settings, stats)?;
         } else {
@@ -832,16 +841,14 @@ impl<'c> Newton<'c> {
         }
         let plain = |d| Ok((d, None, false));
         match strategy {
+            // The projected Hessian is positive definite: its plain factorisation gives the
+            // direction.
+            HessianStrategy::Adaptive if project_at_once => {
+                plain(cache.direction(ip, grad, modification, stats))
+            }
             HessianStrategy::Adaptive => {
-                // After a rejected modified factor, the unshifted attempt alone before projecting.
-                let direct =
-                    if cache.modified_rejected && modification == Modification::ModifiedCholesky {
-                        cache.unshifted_direction(ip.inertia(), grad, stats)
-                    } else {
-                        let cap = ADAPTIVE_MU_CAP;
-                        cache.regularised_direction(ip.inertia(), grad, cap, modification, stats)
-                    };
-                match direct {
+                let cap = ADAPTIVE_MU_CAP;
+                match cache.regularised_direction(ip.inertia(), grad, cap, modification, stats) {
                     Some(d) => plain(d),
                     None => {
                         // Too indefinite for a small shift: this iteration uses the projected
