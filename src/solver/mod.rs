@@ -284,10 +284,11 @@ pub enum Modification {
     /// attempt and one modified factorisation. A modified factor that changed more than the
     /// equation it solves (`‖E d‖∞ > ‖∇g‖∞`) is rejected: `adaptive` then projects, and for
     /// the rest of the step projects at once (the projected Hessian alone, neither the exact
-    /// one nor its attempt); `exact` climbs the ladder for the rest of the step. In `adaptive`, only
-    /// until a stalled trust region hands a step back (then the ladder). The default since
-    /// 2026-12-24: the least time over issue 10's seven scenes among the variants that keep
-    /// every stability verdict (README *Choosing the default* has the figures).
+    /// one nor its attempt); `exact` climbs the ladder for the rest of the step. In
+    /// `adaptive`, only until a stalled trust region hands a step back (then the ladder). The
+    /// default since 2026-12-24: the least time over issue 10's seven scenes among the
+    /// variants that keep every stability verdict (README *Choosing the default* has the
+    /// figures).
     #[default]
     ModifiedCholesky,
 }
