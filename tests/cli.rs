@@ -1288,6 +1288,20 @@ fn every_setting_has_a_validated_flag() {
         ]),
         "--trust-region-after: hands `adaptive` over to the trust region; it does nothing with hessian = \"exact\"",
     );
+    // `project` is `adaptive`'s: another strategy cannot take the projected Hessian in place
+    // of a modification.
+    assert_clear_error(
+        &optistep(&[
+            "run",
+            "chain",
+            "--hessian",
+            "exact",
+            "--modification",
+            "project",
+        ]),
+        "--modification: \"project\" takes the projected Hessian where `adaptive` would modify \
+         the exact one; hessian = \"exact\" cannot (use \"shift\" or \"modified-cholesky\")",
+    );
     // A non-monotone weight that could never act, like a hand-over without `adaptive`.
     for (flag, value, with) in [
         ("--hessian", "exact", "hessian = \"exact\""),

@@ -1246,6 +1246,11 @@ fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
         for preconditioner in Preconditioner::ALL {
             for precision in Precision::ALL {
                 for modification in Modification::ALL {
+                    // `project` is `adaptive`'s alone (an error elsewhere, checked below).
+                    if modification == Modification::Project && hessian != HessianStrategy::Adaptive
+                    {
+                        continue;
+                    }
                     for tension in Tension::ALL {
                         combinations.push((
                             format!("{hessian:?} {preconditioner:?} {precision:?} {modification:?} {tension:?}"),
@@ -1318,9 +1323,13 @@ fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
         }
     }
     // Just past each bound: refused, naming the field.
-    let refused: [(&str, Edit); 6] = [
+    let refused: [(&str, Edit); 7] = [
         ("solver.inner_tolerance", |s| {
             s.inner_tolerance = 0.1 * (1.0 + f64::EPSILON)
+        }),
+        ("solver.modification", |s| {
+            s.hessian = HessianStrategy::Exact;
+            s.modification = Modification::Project;
         }),
         ("solver.inner_tolerance", |s| s.inner_tolerance = 0.0),
         ("solver.refactor_after", |s| s.refactor_after = 0),
@@ -1582,6 +1591,46 @@ fn a_step_handed_back_by_the_trust_region_climbs_the_shift_ladder() {
     assert!(
         after > 0,
         "no iteration after the hand-back climbed the ladder"
+    );
+}
+
+/// `modification = "project"`: `adaptive` never modifies the exact Hessian before the
+/// hand-over. Where it fails to factorise the iteration takes the projected Hessian (the failed
+/// attempt and the projected factorisation: two), and the step's later early iterations take
+/// the projected one at once (one each); no early iteration is shifted or pays a modified
+/// factor (three). Checked on the benchmark cloth at N = 32, whose buckling steps make `H`
+/// indefinite: every step converges without the fallback, and both kinds of iteration occur.
+#[test]
+fn project_takes_the_projected_hessian_where_the_exact_one_fails() {
+    use optistep::scene::{builtin, Scene};
+    let mut scene = Scene::parse(builtin("bench-cloth").unwrap()).unwrap();
+    scene.set_resolution(32).unwrap();
+    scene.solver.modification = optistep::solver::Modification::Project;
+    scene.solver.fallback = None;
+    scene.solver.record_history = true;
+    let k = scene.solver.handover_after();
+    let mut sim = scene.simulation().unwrap();
+    let (mut failed, mut at_once) = (0, 0);
+    for _ in 0..60 {
+        let s = sim.step().unwrap();
+        assert_ne!(s.criterion, Criterion::None, "step {}", s.step);
+        let early = &s.history[..s.history.len().min(k)];
+        for r in early {
+            assert_eq!(r.shift, 0.0, "step {}: a modified direction {r:?}", s.step);
+            assert!(r.factorizations <= 2, "step {}: {r:?}", s.step);
+        }
+        if let Some(first) = early.iter().position(|r| r.factorizations == 2) {
+            failed += 1;
+            for r in &early[first + 1..] {
+                assert_eq!(r.factorizations, 1, "step {}: {r:?}", s.step);
+                at_once += 1;
+            }
+        }
+    }
+    assert!(
+        failed > 0 && at_once > 0,
+        "{failed} steps with a failed exact Hessian, {at_once} iterations projected at once: \
+         the case no longer exercises the rule"
     );
 }
 

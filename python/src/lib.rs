@@ -839,8 +839,8 @@ impl PyScene {
     fn tension(&self) -> &'static str {
         self.scene.solver.tension.name()
     }
-    /// How an indefinite Hessian is made positive definite: `shift` (the μ ladder) or
-    /// `modified-cholesky`.
+    /// How an indefinite Hessian is made positive definite: `shift` (the μ ladder),
+    /// `modified-cholesky` or `project` (the projected Hessian, `adaptive` only).
     #[getter]
     fn modification(&self) -> &'static str {
         self.scene.solver.modification.name()

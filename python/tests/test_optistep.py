@@ -79,6 +79,9 @@ def test_bad_input_raises_value_error_naming_the_keyword():
         optistep.Scene.load("cloth", modification="diagonal")
     assert optistep.Scene.load("cloth").modification == "modified-cholesky"
     assert optistep.Scene.load("cloth", modification="shift").modification == "shift"
+    assert optistep.Scene.load("cloth", modification="project").modification == "project"
+    with pytest.raises(ValueError, match=r'^modification: "project" takes the projected Hessian .* hessian = "exact" cannot'):
+        optistep.Scene.load("cloth", hessian="exact", modification="project")
     with pytest.raises(ValueError, match=r"^fallback: unknown fallback strategy `dense`"):
         optistep.Scene.load("cloth", fallback="dense")
     assert optistep.Scene.load("cloth").fallback == "progressive"

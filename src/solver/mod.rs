@@ -291,17 +291,31 @@ pub enum Modification {
     /// figures).
     #[default]
     ModifiedCholesky,
+    /// No modification of the exact Hessian at all (`adaptive` only): where `H` does not
+    /// factorise, the projected Hessian at once — one failed attempt, then the projected
+    /// assembly's factorisation, no shift and no modified factor — and for the rest of the
+    /// step before the hand-over the projected Hessian alone. After a stalled trust region
+    /// hands a step back, the shift ladder, as under `modified-cholesky`. Fewer
+    /// factorisations per step than the default where buckling makes `H` indefinite, at the
+    /// cost of a few iterations and of margin to the iteration cap on the hardest buckling
+    /// steps (README *Choosing the default*).
+    Project,
 }
 
 impl Modification {
-    /// Both modifications.
-    pub const ALL: [Modification; 2] = [Modification::Shift, Modification::ModifiedCholesky];
+    /// Every modification.
+    pub const ALL: [Modification; 3] = [
+        Modification::Shift,
+        Modification::ModifiedCholesky,
+        Modification::Project,
+    ];
 
-    /// The scene-file name: `shift` or `modified-cholesky`.
+    /// The scene-file name: `shift`, `modified-cholesky` or `project`.
     pub fn name(self) -> &'static str {
         match self {
             Modification::Shift => "shift",
             Modification::ModifiedCholesky => "modified-cholesky",
+            Modification::Project => "project",
         }
     }
 
@@ -532,7 +546,7 @@ pub struct SolverSettings {
     /// the tension in the springs' geometric stiffness (default mixed)
     pub tension: Tension,
     /// `adaptive`, `exact`: how an indefinite Hessian is made positive definite (default
-    /// modified-cholesky)
+    /// modified-cholesky; `project`, `adaptive` only, is an error with another strategy)
     pub modification: Modification,
     /// The strategy a step is solved again with, from the same start and with its carried
     /// forces dropped, when [`SolverSettings::hessian`] does not converge it (iteration cap,
@@ -673,6 +687,16 @@ impl SolverSettings {
                 format!(
                     "the weight of the non-monotone average must be in [0, 1], got {}",
                     Num(self.nonmonotone)
+                ),
+            );
+        }
+        // Like `nonmonotone`: a choice that could never act as named is an error.
+        if self.modification == Modification::Project && self.hessian != HessianStrategy::Adaptive {
+            return bad(
+                "solver.modification",
+                format!(
+                    "\"project\" takes the projected Hessian where `adaptive` would modify the exact one; hessian = \"{}\" cannot (use \"shift\" or \"modified-cholesky\")",
+                    self.hessian.name()
                 ),
             );
         }

@@ -99,10 +99,11 @@ pub struct NewtonCache {
     exact_failed: bool,
     /// the elimination order of the current analysis (`None`: faer's AMD)
     order: Option<Vec<usize>>,
-    /// a modified Cholesky direction of this time step was too modified to use
-    /// ([`MODIFIED_RESIDUAL_CAP`]): `adaptive`'s later directions in the step skip the
-    /// modified attempt, and `exact`'s climb the shift ladder
-    modified_rejected: bool,
+    /// a modification of this time step's exact Hessian was rejected — a modified Cholesky
+    /// factor too modified to use ([`MODIFIED_RESIDUAL_CAP`]), or under
+    /// [`Modification::Project`] any failed attempt: `adaptive`'s later directions in the step
+    /// project at once, and `exact`'s climb the shift ladder
+    modification_rejected: bool,
 }
 
 impl NewtonCache {
@@ -312,7 +313,9 @@ impl NewtonCache {
     /// unregularised.
     ///
     /// Under [`Modification::ModifiedCholesky`] (and `mu_cap > 0`), the unshifted attempt and,
-    /// if it fails, one modified factorisation instead ([`NewtonCache::modified_direction`]).
+    /// if it fails, one modified factorisation instead ([`NewtonCache::modified_direction`]);
+    /// under [`Modification::Project`], the unshifted attempt alone (its failure marks the
+    /// step for projection).
     pub(crate) fn regularised_direction(
         &mut self,
         inertia: &[f64],
@@ -321,8 +324,16 @@ impl NewtonCache {
         modification: Modification,
         stats: &mut StepStats,
     ) -> Option<DVector<f64>> {
-        if modification == Modification::ModifiedCholesky && mu_cap > 0.0 {
-            return self.modified_direction(inertia, grad, stats);
+        match modification {
+            Modification::ModifiedCholesky if mu_cap > 0.0 => {
+                return self.modified_direction(inertia, grad, stats);
+            }
+            Modification::Project if mu_cap > 0.0 => {
+                let d = self.unshifted_direction(inertia, grad, stats);
+                self.modification_rejected |= d.is_none();
+                return d;
+            }
+            _ => {}
         }
         let (Some(pattern), Some(chol)) = (&self.pattern, &mut self.cholesky) else {
             return None;
@@ -447,7 +458,7 @@ impl NewtonCache {
             // cloth and its BDF2 case with h = 1 s, the modified directions alone left the
             // solver at the cap (2026-12-18).
             if relative > MODIFIED_RESIDUAL_CAP {
-                self.modified_rejected = true;
+                self.modification_rejected = true;
                 return None;
             }
             // Far above round-off: a pivot was changed (one in `(0, floor]` can be changed
@@ -559,8 +570,9 @@ impl NewtonCache {
 
     /// [`NewtonCache::regularised_direction`] up to the largest μ (under
     /// [`Modification::ModifiedCholesky`], the shift ladder where the modified factor is
-    /// rejected), then the mass-scaled gradient direction `−c h² M⁻¹ ∇g`: always a descent
-    /// direction.
+    /// rejected; under [`Modification::Project`], where the exact Hessian fails — a caller
+    /// that can project does so before this), then the mass-scaled gradient direction
+    /// `−c h² M⁻¹ ∇g`: always a descent direction.
     pub(crate) fn direction(
         &mut self,
         ip: &IncrementalPotential,
@@ -573,13 +585,13 @@ impl NewtonCache {
         {
             return d;
         }
-        if modification == Modification::ModifiedCholesky {
-            // The modified factor was too modified to use (or broke down), and here no
-            // projection follows: climb the shift ladder, from a decade below where its last
-            // climb ended, before the gradient. Without it `exact` took inertia-scaled
-            // gradient steps wherever the modification was rejected, and reached the cap at
-            // every step of the benchmark cloth at N = 64 (95.3 iterations per step, against
-            // 10.6 under `shift`; 2026-12-24).
+        if modification != Modification::Shift {
+            // The modified factor was too modified to use (or broke down), or under `project`
+            // the exact Hessian failed, and here no projection follows: climb the shift
+            // ladder, from a decade below where its last climb ended, before the gradient.
+            // Without it `exact` took inertia-scaled gradient steps wherever the modification
+            // was rejected, and reached the cap at every step of the benchmark cloth at N = 64
+            // (95.3 iterations per step, against 10.6 under `shift`; 2026-12-24).
             self.last_mu = (self.climb_memory / 10.0).max(MU_FIRST);
             self.climbed = true;
             let shifted =
@@ -743,7 +755,7 @@ impl<'c> Newton<'c> {
         position_scale: f64,
     ) -> Self {
         cache.begin_trust_region_step();
-        cache.modified_rejected = false;
+        cache.modification_rejected = false;
         Self {
             cache,
             settings: settings.clone(),
@@ -785,7 +797,7 @@ impl<'c> Newton<'c> {
         // the failed attempt and the modified one before climbing (`cloth-sphere` 104.5
         // factorisations per step against 31.4 iterations).
         let rejected =
-            self.cache.modified_rejected && self.settings.hessian == HessianStrategy::Exact;
+            self.cache.modification_rejected && self.settings.hessian == HessianStrategy::Exact;
         if self.handover == Handover::Back || rejected {
             Modification::Shift
         } else {
@@ -824,13 +836,14 @@ impl<'c> Newton<'c> {
         let strategy = self.strategy();
         let modification = self.modification();
         let (cache, settings, stats) = (&mut *self.cache, &self.settings, &mut self.stats);
-        // Once a modified factor of this step was rejected, `adaptive` projects at once for the
-        // rest of the step before the hand-over: neither the exact Hessian's assembly nor its
-        // attempt, which almost always fails again there (README *Choosing the default*: as
-        // many iterations to within a few per cent, fewer factorisations on every scene).
+        // Once a modified factor of this step was rejected (under `project`, once the exact
+        // Hessian failed), `adaptive` projects at once for the rest of the step before the
+        // hand-over: neither the exact Hessian's assembly nor its attempt, which almost always
+        // fails again there (README *Choosing the default*: as many iterations to within a few
+        // per cent, fewer factorisations on every scene).
         let project_at_once = strategy == HessianStrategy::Adaptive
-            && modification == Modification::ModifiedCholesky
-            && cache.modified_rejected;
+            && modification != Modification::Shift
+            && cache.modification_rejected;
         let progressive_projects =
             settings.hessian == HessianStrategy::Progressive && cache.exact_failed;
         let try_exact = !(progressive_projects || project_at_once);

@@ -25,7 +25,7 @@ pub mod stability;
 use crate::integrator::Method;
 use crate::io::Num;
 use crate::solver::{
-    HessianStrategy, LineSearchKind, SolverSettings, StepStats, UnconvergedPolicy,
+    HessianStrategy, LineSearchKind, Modification, SolverSettings, StepStats, UnconvergedPolicy,
 };
 use crate::{Simulation, StepError};
 use metrics::Errors;
@@ -590,9 +590,10 @@ pub struct LineSearchRun {
 
 /// Every line search × Hessian strategy given, for `steps` steps of `method` at `dt` (each
 /// strategy alone: [`SolverSettings::fallback`] off). The settings only `adaptive` (and its
-/// robust-armijo tail) acts on — [`SolverSettings::trust_region_after`] and
-/// [`SolverSettings::nonmonotone`] — apply to the rows where they can act and are dropped from
-/// the others, which would otherwise be errors.
+/// robust-armijo tail) acts on — [`SolverSettings::trust_region_after`],
+/// [`SolverSettings::nonmonotone`] and [`Modification::Project`] — apply to the rows where
+/// they can act and are dropped from the others (the default in their place), which would
+/// otherwise be errors.
 pub fn line_search<E: fmt::Display>(
     build: &Builder<E>,
     method: Method,
@@ -621,8 +622,9 @@ pub fn line_search<E: fmt::Display>(
 
 /// The settings of the line-search study's row `ls × hessian`: `settings` with that search
 /// and strategy, the history recorded, no fallback, and the settings only `adaptive` acts on
-/// kept where they act — `trust_region_after` with `adaptive`, `nonmonotone` where a trust
-/// region can hand a step back to `robust-armijo` — and dropped elsewhere.
+/// kept where they act — `trust_region_after` and `modification = "project"` with `adaptive`,
+/// `nonmonotone` where a trust region can hand a step back to `robust-armijo` — and dropped
+/// elsewhere (the default in their place).
 fn row_settings(
     settings: &SolverSettings,
     ls: LineSearchKind,
@@ -636,6 +638,11 @@ fn row_settings(
         // Each row is one strategy's work: no second attempt with another.
         fallback: None,
         trust_region_after: settings.trust_region_after.filter(|_| adaptive),
+        // `project` is `adaptive`'s alone; the other rows take the default modification.
+        modification: match settings.modification {
+            Modification::Project if !adaptive => Modification::default(),
+            m => m,
+        },
         ..settings.clone()
     };
     SolverSettings {
@@ -732,13 +739,14 @@ mod tests {
         assert_eq!(common_frames(0.3, &[0.1, 0.05], 10), 3);
     }
 
-    /// A row keeps `trust_region_after` and `nonmonotone` exactly where they act, and every
-    /// row's settings pass the check the simulation makes.
+    /// A row keeps `trust_region_after`, `nonmonotone` and `modification = "project"` exactly
+    /// where they act, and every row's settings pass the check the simulation makes.
     #[test]
     fn study_rows_keep_adaptive_settings_where_they_act() {
         let settings = SolverSettings {
             trust_region_after: Some(6),
             nonmonotone: 0.85,
+            modification: Modification::Project,
             ..Default::default()
         };
         for &ls in &LineSearchKind::ALL {
@@ -747,6 +755,12 @@ mod tests {
                 assert!(s.validate().is_ok(), "{ls:?} × {hessian:?}");
                 let adaptive = hessian == HessianStrategy::Adaptive;
                 assert_eq!(s.trust_region_after, adaptive.then_some(6));
+                let want = if adaptive {
+                    Modification::Project
+                } else {
+                    Modification::default()
+                };
+                assert_eq!(s.modification, want);
                 let tail = adaptive && ls == LineSearchKind::RobustArmijo;
                 // Copied or zeroed, never computed: the bits say which.
                 let want: f64 = if tail { 0.85 } else { 0.0 };

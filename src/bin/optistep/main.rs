@@ -121,7 +121,7 @@ pub struct Overrides {
     #[arg(long)]
     pub tension: Option<String>,
     /// adaptive, exact: how an indefinite Hessian is made positive definite (shift,
-    /// modified-cholesky)
+    /// modified-cholesky; project: adaptive only)
     #[arg(long)]
     pub modification: Option<String>,
     /// the strategy a step that does not converge is solved again with (progressive, any
