@@ -310,11 +310,10 @@ impl Simulation {
                     Some(f) => vec![primary, f],
                     None => vec![primary],
                 };
-                let mut settings = self.settings.clone();
                 let mut earlier: Option<StepStats> = None;
                 let mut k = 0;
                 let (outcome, y, final_gradient) = loop {
-                    settings.hessian = attempts[k];
+                    let settings = self.settings.with_strategy(attempts[k]);
                     if earlier.is_some() {
                         // The failed attempt moved the carried forces along its own steps and
                         // taught the cache its shifts: the next one starts from the primal

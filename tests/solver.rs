@@ -1594,6 +1594,74 @@ fn a_step_handed_back_by_the_trust_region_climbs_the_shift_ladder() {
     );
 }
 
+/// A fallback strategy other than `adaptive` cannot take `modification = "project"`: it takes
+/// the default modification instead ([`SolverSettings::with_strategy`]), as a row of `study
+/// line-search` does. Checked where the modification shows: `stiff-cloth-1000`'s step 1, whose
+/// Hessian is indefinite within its first five iterations. Under `fallback-then-accept` with a
+/// cap of five, the `exact` fallback's iterate is `exact`'s own capped run under the modified
+/// Cholesky, to the bit — and not its run on the shift ladder, the nearest reading of
+/// "project" for `exact`.
+#[test]
+fn a_fallback_takes_the_default_modification_in_place_of_project() {
+    use optistep::scene::{builtin, Scene};
+    use optistep::solver::{Modification, StepStatus, UnconvergedPolicy};
+    let run = |hessian, modification, policy| {
+        let mut scene = Scene::parse(builtin("stiff-cloth-1000").unwrap()).unwrap();
+        scene.solver.hessian = hessian;
+        scene.solver.modification = modification;
+        scene.solver.fallback = Some(HessianStrategy::Exact);
+        scene.solver.on_unconverged = policy;
+        scene.solver.max_iterations = 5;
+        let mut sim = scene.simulation().unwrap();
+        let stats = sim.step().unwrap();
+        (stats, sim.system().positions.clone())
+    };
+    use UnconvergedPolicy::{Accept, FallbackThenAccept};
+    let (both, x_both) = run(
+        HessianStrategy::Adaptive,
+        Modification::Project,
+        FallbackThenAccept,
+    );
+    assert_eq!((both.fallbacks, both.newton_iterations), (1, 10));
+    assert!(matches!(both.status, StepStatus::Unconverged(_)));
+    let (_, x_modified) = run(
+        HessianStrategy::Exact,
+        Modification::ModifiedCholesky,
+        Accept,
+    );
+    let apart = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        x_both == x_modified,
+        "the fallback is not exact's run under the modified Cholesky: max |Δx| {:.3e} m",
+        apart(&x_both, &x_modified)
+    );
+    let (_, x_ladder) = run(HessianStrategy::Exact, Modification::Shift, Accept);
+    assert!(
+        apart(&x_ladder, &x_modified) > 1e-6,
+        "the case does not tell the modifications apart"
+    );
+
+    let settings = SolverSettings {
+        modification: Modification::Project,
+        ..Default::default()
+    };
+    for hessian in HessianStrategy::ALL {
+        let s = settings.with_strategy(hessian);
+        let want = if hessian == HessianStrategy::Adaptive {
+            Modification::Project
+        } else {
+            Modification::default()
+        };
+        assert_eq!((s.hessian, s.modification), (hessian, want));
+        assert!(s.validate().is_ok(), "{hessian:?}");
+    }
+}
+
 /// `modification = "project"`: `adaptive` never modifies the exact Hessian before the
 /// hand-over. Where it fails to factorise the iteration takes the projected Hessian (the failed
 /// attempt and the projected factorisation: two), and the step's later early iterations take

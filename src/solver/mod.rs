@@ -298,7 +298,8 @@ pub enum Modification {
     /// hands a step back, the shift ladder, as under `modified-cholesky`. Fewer
     /// factorisations per step than the default where buckling makes `H` indefinite, at the
     /// cost of a few iterations and of margin to the iteration cap on the hardest buckling
-    /// steps (README *Choosing the default*).
+    /// steps (README *Choosing the default*). A fallback strategy other than `adaptive` takes
+    /// the default modification in its place ([`SolverSettings::with_strategy`]).
     Project,
 }
 
@@ -546,7 +547,8 @@ pub struct SolverSettings {
     /// the tension in the springs' geometric stiffness (default mixed)
     pub tension: Tension,
     /// `adaptive`, `exact`: how an indefinite Hessian is made positive definite (default
-    /// modified-cholesky; `project`, `adaptive` only, is an error with another strategy)
+    /// modified-cholesky; `project`, `adaptive` only, is an error with another strategy, and a
+    /// [`SolverSettings::fallback`] other than `adaptive` takes the default in its place)
     pub modification: Modification,
     /// The strategy a step is solved again with, from the same start and with its carried
     /// forces dropped, when [`SolverSettings::hessian`] does not converge it (iteration cap,
@@ -608,6 +610,24 @@ impl SolverSettings {
         match self.hessian {
             HessianStrategy::Adaptive => self.trust_region_after.unwrap_or(TRUST_REGION_AFTER),
             _ => 0,
+        }
+    }
+
+    /// These settings for a solve with `hessian` in place of [`SolverSettings::hessian`] (a
+    /// [`SolverSettings::fallback`] attempt, a row of `study line-search`): the strategy set,
+    /// and [`Modification::Project`], which only `adaptive` can take, replaced by the default
+    /// modification for any other strategy.
+    pub fn with_strategy(&self, hessian: HessianStrategy) -> SolverSettings {
+        let modification = match self.modification {
+            Modification::Project if hessian != HessianStrategy::Adaptive => {
+                Modification::default()
+            }
+            m => m,
+        };
+        SolverSettings {
+            hessian,
+            modification,
+            ..self.clone()
         }
     }
 

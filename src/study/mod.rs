@@ -25,7 +25,7 @@ pub mod stability;
 use crate::integrator::Method;
 use crate::io::Num;
 use crate::solver::{
-    HessianStrategy, LineSearchKind, Modification, SolverSettings, StepStats, UnconvergedPolicy,
+    HessianStrategy, LineSearchKind, SolverSettings, StepStats, UnconvergedPolicy,
 };
 use crate::{Simulation, StepError};
 use metrics::Errors;
@@ -591,9 +591,9 @@ pub struct LineSearchRun {
 /// Every line search × Hessian strategy given, for `steps` steps of `method` at `dt` (each
 /// strategy alone: [`SolverSettings::fallback`] off). The settings only `adaptive` (and its
 /// robust-armijo tail) acts on — [`SolverSettings::trust_region_after`],
-/// [`SolverSettings::nonmonotone`] and [`Modification::Project`] — apply to the rows where
-/// they can act and are dropped from the others (the default in their place), which would
-/// otherwise be errors.
+/// [`SolverSettings::nonmonotone`] and `modification = "project"`
+/// ([`SolverSettings::with_strategy`]) — apply to the rows where they can act and are dropped
+/// from the others (the default in their place), which would otherwise be errors.
 pub fn line_search<E: fmt::Display>(
     build: &Builder<E>,
     method: Method,
@@ -633,17 +633,11 @@ fn row_settings(
     let adaptive = hessian == HessianStrategy::Adaptive;
     let s = SolverSettings {
         line_search: ls,
-        hessian,
         record_history: true,
         // Each row is one strategy's work: no second attempt with another.
         fallback: None,
         trust_region_after: settings.trust_region_after.filter(|_| adaptive),
-        // `project` is `adaptive`'s alone; the other rows take the default modification.
-        modification: match settings.modification {
-            Modification::Project if !adaptive => Modification::default(),
-            m => m,
-        },
-        ..settings.clone()
+        ..settings.with_strategy(hessian)
     };
     SolverSettings {
         nonmonotone: match s.nonmonotone_inert() {
@@ -729,6 +723,7 @@ pub fn tolerance<E: fmt::Display>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::solver::Modification;
 
     #[test]
     fn frame_schedules() {
