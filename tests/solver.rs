@@ -1247,8 +1247,7 @@ fn every_accepted_setting_runs_and_the_first_refused_value_is_named() {
             for precision in Precision::ALL {
                 for modification in Modification::ALL {
                     // `project` is `adaptive`'s alone (an error elsewhere, checked below).
-                    if modification == Modification::Project && hessian != HessianStrategy::Adaptive
-                    {
+                    if !modification.acts_under(hessian) {
                         continue;
                     }
                     for tension in Tension::ALL {

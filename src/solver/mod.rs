@@ -327,6 +327,13 @@ impl Modification {
             .find(|m| m.name() == name)
             .ok_or_else(|| unknown_name(setting, "modification", name, &Self::ALL.map(Self::name)))
     }
+
+    /// Whether a solve with strategy `hessian` can take this modification: `project` only
+    /// under `adaptive`, the others under any strategy (where one that never modifies ignores
+    /// them).
+    pub fn acts_under(self, hessian: HessianStrategy) -> bool {
+        self != Modification::Project || hessian == HessianStrategy::Adaptive
+    }
 }
 
 /// What to do with a step whose Newton iteration did not converge.
@@ -618,15 +625,13 @@ impl SolverSettings {
     /// and [`Modification::Project`], which only `adaptive` can take, replaced by the default
     /// modification for any other strategy.
     pub fn with_strategy(&self, hessian: HessianStrategy) -> SolverSettings {
-        let modification = match self.modification {
-            Modification::Project if hessian != HessianStrategy::Adaptive => {
-                Modification::default()
-            }
-            m => m,
-        };
         SolverSettings {
             hessian,
-            modification,
+            modification: if self.modification.acts_under(hessian) {
+                self.modification
+            } else {
+                Modification::default()
+            },
             ..self.clone()
         }
     }
@@ -711,7 +716,7 @@ impl SolverSettings {
             );
         }
         // Like `nonmonotone`: a choice that could never act as named is an error.
-        if self.modification == Modification::Project && self.hessian != HessianStrategy::Adaptive {
+        if !self.modification.acts_under(self.hessian) {
             return bad(
                 "solver.modification",
                 format!(
